@@ -1,0 +1,444 @@
+"""Scenario files: TOML in, a frozen validated :class:`Scenario` out.
+
+The minimum schema (``name``, ``duration``, ``[path] start/goal``,
+``[leader] start``, ``[[followers]]``, ``[[obstacles]]``) is a public
+contract; every other key is optional and defaults to the paper's value from
+:mod:`formation_mj.params`. Unknown keys, wrong types, wrong lengths and
+out-of-range values raise :class:`ScenarioError`, whose message names the
+file, the key path (``followers[2].start``) and the problem, so that the CLI
+can print one line and exit with status 2.
+
+Checks that need the compiled model (a start pose inside an obstacle, two
+robots overlapping at the start, no collision-free path) are done by
+:func:`formation_mj.simulation.prepare`, with the same error type.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from formation_mj.params import (
+    PRESET_OVERRIDES,
+    PRESETS,
+    ControlConfig,
+    FollowerGains,
+    LeaderGains,
+    PathConfig,
+    PhysicsConfig,
+    SwitchingConfig,
+)
+
+PLANTS: tuple[str, ...] = ("mujoco", "kinematic")
+
+
+class ScenarioError(ValueError):
+    """An invalid scenario: ``source``, ``key`` path and what is wrong."""
+
+    def __init__(self, source: str, key: str, problem: str) -> None:
+        self.source = source
+        self.key = key
+        self.problem = problem
+        where = f"{source}: {key}" if key else source
+        super().__init__(f"{where}: {problem}")
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    """One ``[[followers]]`` entry.
+
+    Attributes
+    ----------
+    name : robot name (default ``follower<i>``, 1-based).
+    start : initial pose (x [m], y [m], phi [rad]).
+    p : arc length behind the leader along its driven path [m], eq. (2).
+    q : normal offset, + = right of the leader [m], eq. (2).
+    """
+
+    name: str
+    start: tuple[float, float, float]
+    p: float
+    q: float
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """One ``[[obstacles]]`` entry: a static cylinder.
+
+    Attributes
+    ----------
+    name : default ``obstacle<k>``, 1-based as in the paper.
+    center : axis position (x, y) [m].
+    radius : cylinder radius [m].
+    """
+
+    name: str
+    center: tuple[float, float]
+    radius: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Build with :func:`load_scenario` or :func:`parse_scenario`.
+
+    Attributes
+    ----------
+    name : scenario name (output folder ``runs/<name>``).
+    duration : simulated time [s].
+    source : file the scenario came from (for messages).
+    description : free text.
+    seed : random seed (reserved for noise; recorded in metrics).
+    plant : ``"mujoco"`` or ``"kinematic"``.
+    leader_start : (x [m], y [m], phi [rad]).
+    followers, obstacles : entries in file order.
+    path, control, physics, switching : configuration sections.
+    """
+
+    name: str
+    duration: float
+    source: str
+    description: str
+    seed: int
+    plant: str
+    leader_start: tuple[float, float, float]
+    followers: tuple[FollowerSpec, ...]
+    obstacles: tuple[ObstacleSpec, ...]
+    path: PathConfig
+    control: ControlConfig
+    physics: PhysicsConfig
+    switching: SwitchingConfig
+
+    @property
+    def robot_names(self) -> tuple[str, ...]:
+        return ("leader", *(f.name for f in self.followers))
+
+    @property
+    def n_substeps(self) -> int:
+        """Physics steps per control period (a whole number, validated)."""
+        return round(self.control.control_period / self.physics.timestep)
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps in the run."""
+        return round(self.duration / self.control.control_period)
+
+
+# --------------------------------------------------------------------------
+# Value checkers: each takes (value, key) and returns the cleaned value or
+# raises _Bad(problem). They are combined into per-section schemas below.
+
+
+class _Bad(Exception):
+    def __init__(self, key: str, problem: str) -> None:
+        super().__init__(problem)
+        self.key = key
+        self.problem = problem
+
+
+Checker = Callable[[Any, str], Any]
+
+
+def _type_name(v: Any) -> str:
+    return {bool: "boolean", int: "integer", float: "float", str: "string",
+            list: "array", dict: "table"}.get(type(v), type(v).__name__)
+
+
+def _number(v: Any, key: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise _Bad(key, f"expected a number, got {_type_name(v)} {v!r}")
+    x = float(v)
+    if not math.isfinite(x):
+        raise _Bad(key, f"must be finite, got {v!r}")
+    return x
+
+
+def _positive(v: Any, key: str) -> float:
+    x = _number(v, key)
+    if x <= 0.0:
+        raise _Bad(key, f"must be > 0, got {v!r}")
+    return x
+
+
+def _nonneg(v: Any, key: str) -> float:
+    x = _number(v, key)
+    if x < 0.0:
+        raise _Bad(key, f"must be >= 0, got {v!r}")
+    return x
+
+
+def _fraction(v: Any, key: str) -> float:
+    x = _number(v, key)
+    if not 0.0 <= x <= 1.0:
+        raise _Bad(key, f"must be in [0, 1], got {v!r}")
+    return x
+
+
+def _integer(v: Any, key: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _Bad(key, f"expected an integer, got {_type_name(v)} {v!r}")
+    if v < 0:
+        raise _Bad(key, f"must be >= 0, got {v!r}")
+    return int(v)
+
+
+def _boolean(v: Any, key: str) -> bool:
+    if not isinstance(v, bool):
+        raise _Bad(key, f"expected true or false, got {_type_name(v)} {v!r}")
+    return v
+
+
+def _string(v: Any, key: str) -> str:
+    if not isinstance(v, str):
+        raise _Bad(key, f"expected a string, got {_type_name(v)} {v!r}")
+    return v
+
+
+def _name(v: Any, key: str) -> str:
+    s = _string(v, key)
+    if not s or not all(c.isalnum() or c in "_-" for c in s):
+        raise _Bad(key, f"must be a non-empty name of letters, digits, '_' or '-', got {v!r}")
+    return s
+
+
+def _choice(options: Sequence[str]) -> Checker:
+    def check(v: Any, key: str) -> str:
+        s = _string(v, key)
+        if s not in options:
+            raise _Bad(key, f"must be one of {', '.join(map(repr, options))}, got {v!r}")
+        return s
+
+    return check
+
+
+def _vector(n: int) -> Checker:
+    def check(v: Any, key: str) -> tuple[float, ...]:
+        if not isinstance(v, list):
+            raise _Bad(key, f"expected an array of {n} numbers, got {_type_name(v)} {v!r}")
+        if len(v) != n:
+            raise _Bad(key, f"expected {n} numbers, got {len(v)}")
+        return tuple(_number(x, f"{key}[{i}]") for i, x in enumerate(v))
+
+    return check
+
+
+def _vector_list(v: Any, key: str) -> tuple[tuple[float, float], ...]:
+    if not isinstance(v, list):
+        raise _Bad(key, f"expected an array of [x, y] points, got {_type_name(v)}")
+    return tuple(_vector(2)(p, f"{key}[{i}]") for i, p in enumerate(v))
+
+
+_vec2 = _vector(2)
+_pose = _vector(3)
+
+
+def _table(raw: Any, key: str, schema: Mapping[str, Checker],
+           required: Sequence[str] = ()) -> dict[str, Any]:
+    """Check one TOML table against ``schema``; unknown keys are errors."""
+    if not isinstance(raw, dict):
+        raise _Bad(key, f"expected a table, got {_type_name(raw)}")
+    prefix = f"{key}." if key else ""
+    for k in raw:
+        if k not in schema:
+            known = ", ".join(sorted(schema))
+            raise _Bad(f"{prefix}{k}", f"unknown key (known keys here: {known})")
+    for k in required:
+        if k not in raw:
+            raise _Bad(f"{prefix}{k}", "required key is missing")
+    return {k: schema[k](v, f"{prefix}{k}") for k, v in raw.items()}
+
+
+# Gains are all numbers; some must be strictly positive.
+_GAIN_POSITIVE = {"ti", "k", "d0", "a_v", "a_phi", "d_ko", "d_kv", "wheel_speed_max",
+                  "d_c2", "kp", "kp_max"}
+_GAIN_FRACTION = {"k1_min", "k2_max", "k3_max"}
+
+
+def _gain_schema(cls: type) -> dict[str, Checker]:
+    out: dict[str, Checker] = {}
+    for f in fields(cls):
+        if f.name in _GAIN_POSITIVE:
+            out[f.name] = _positive
+        elif f.name in _GAIN_FRACTION:
+            out[f.name] = _fraction
+        else:
+            out[f.name] = _nonneg
+    return out
+
+
+_TOP = {
+    "name": _name, "duration": _positive, "description": _string, "seed": _integer,
+    "plant": _choice(PLANTS), "path": lambda v, k: v, "leader": lambda v, k: v,
+    "followers": lambda v, k: v, "obstacles": lambda v, k: v, "control": lambda v, k: v,
+    "physics": lambda v, k: v, "switching": lambda v, k: v,
+}
+_PATH = {
+    "start": _vec2, "goal": _vec2, "waypoints": _vector_list, "speed": _positive,
+    "accel": _positive, "clearance": _nonneg, "corner_radius": _positive,
+    "goal_tolerance": _positive,
+}
+_LEADER = {"start": _pose}
+_FOLLOWER = {"name": _name, "start": _pose, "p": _nonneg, "q": _number}
+_OBSTACLE = {"name": _name, "center": _vec2, "radius": _positive}
+_CONTROL = {
+    "control_period": _positive, "saturation": _choice(("clip", "scale")),
+    "preset": _choice(PRESETS), "leader": lambda v, k: v, "followers": lambda v, k: v,
+}
+_PHYSICS = {"timestep": _positive}
+_SWITCHING = {
+    "enabled": _boolean, "convoy_spacing": _positive, "ramp_distance": _positive,
+    "margin": _nonneg, "lookahead": _nonneg, "hold_distance": _nonneg,
+}
+
+
+def _array_of_tables(raw: Any, key: str) -> list[dict[str, Any]]:
+    if not isinstance(raw, list) or not all(isinstance(x, dict) for x in raw):
+        raise _Bad(key, f"expected an array of tables ([[{key}]]), got {_type_name(raw)}")
+    return raw
+
+
+def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
+    top = _table(raw, "", _TOP, required=("name", "duration", "path", "leader"))
+    path_raw = _table(top["path"], "path", _PATH, required=("start", "goal"))
+    leader = _table(top["leader"], "leader", _LEADER, required=("start",))
+
+    followers: list[FollowerSpec] = []
+    for i, fr in enumerate(_array_of_tables(top.get("followers", []), "followers")):
+        f = _table(fr, f"followers[{i + 1}]", _FOLLOWER, required=("start", "p", "q"))
+        followers.append(FollowerSpec(f.get("name", f"follower{i + 1}"), f["start"],
+                                      f["p"], f["q"]))
+    obstacles: list[ObstacleSpec] = []
+    for i, orr in enumerate(_array_of_tables(top.get("obstacles", []), "obstacles")):
+        o = _table(orr, f"obstacles[{i + 1}]", _OBSTACLE, required=("center", "radius"))
+        obstacles.append(ObstacleSpec(o.get("name", f"obstacle{i + 1}"), o["center"],
+                                      o["radius"]))
+
+    seen: dict[str, str] = {"leader": "leader"}
+    for i, f in enumerate(followers):
+        key = f"followers[{i + 1}].name"
+        if f.name in seen:
+            raise _Bad(key, f"duplicate robot name {f.name!r} (also {seen[f.name]})")
+        seen[f.name] = key
+    for i, o in enumerate(obstacles):
+        key = f"obstacles[{i + 1}].name"
+        if o.name in seen:
+            raise _Bad(key, f"duplicate name {o.name!r} (also {seen[o.name]})")
+        seen[o.name] = key
+
+    control_raw = _table(top.get("control", {}), "control", _CONTROL)
+    preset = control_raw.get("preset", "paper")
+    over = PRESET_OVERRIDES[preset]
+    lg = _table(control_raw.get("leader", {}), "control.leader", _gain_schema(LeaderGains))
+    fg = _table(control_raw.get("followers", {}), "control.followers",
+                _gain_schema(FollowerGains))
+    leader_gains = LeaderGains(**{**over, **lg})
+    follower_gains = FollowerGains(**{**over, **fg})
+    if follower_gains.d_c2 <= follower_gains.d_c1:
+        raise _Bad("control.followers.d_c2",
+                   f"must be > d_c1 = {follower_gains.d_c1}, got {follower_gains.d_c2}")
+    if follower_gains.kp_min > follower_gains.kp_max:
+        raise _Bad("control.followers.kp_min",
+                   f"must be <= kp_max = {follower_gains.kp_max}, got {follower_gains.kp_min}")
+    control = ControlConfig(
+        control_period=control_raw.get("control_period", ControlConfig.control_period),
+        saturation=control_raw.get("saturation", ControlConfig.saturation),
+        preset=preset, leader=leader_gains, followers=follower_gains,
+    )
+    physics = PhysicsConfig(**_table(top.get("physics", {}), "physics", _PHYSICS))
+    ratio = control.control_period / physics.timestep
+    if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+        raise _Bad("control.control_period",
+                   f"must be a whole multiple of physics.timestep = {physics.timestep} s, "
+                   f"got {control.control_period} s ({ratio:.6g} timesteps)")
+    duration = top["duration"]
+    if duration < control.control_period:
+        raise _Bad("duration", f"must be at least one control period "
+                   f"({control.control_period} s), got {duration}")
+    switching = SwitchingConfig(**_table(top.get("switching", {}), "switching", _SWITCHING))
+
+    path = PathConfig(**path_raw)
+    return Scenario(
+        name=top["name"], duration=duration, source=source,
+        description=top.get("description", ""), seed=top.get("seed", 0),
+        plant=plant if plant is not None else top.get("plant", "mujoco"),
+        leader_start=leader["start"], followers=tuple(followers),
+        obstacles=tuple(obstacles), path=path, control=control, physics=physics,
+        switching=switching,
+    )
+
+
+def parse_value(text: str) -> Any:
+    """Parse a ``--set`` value as a TOML value; bare words become strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], source: str) -> None:
+    """Set dotted keys (``control.leader.kp``) in the raw TOML tree, in place.
+
+    A numeric component indexes an array of tables 1-based
+    (``followers.2.p``), matching the key paths in error messages.
+    """
+    for dotted, value in overrides.items():
+        parts = dotted.split(".")
+        node: Any = raw
+        for depth, part in enumerate(parts[:-1]):
+            where = ".".join(parts[: depth + 1])
+            if isinstance(node, list):
+                if not part.isdigit() or not 1 <= int(part) <= len(node):
+                    raise ScenarioError(source, dotted, f"{where}: no such entry")
+                node = node[int(part) - 1]
+            elif isinstance(node, dict):
+                node = node.setdefault(part, {})
+            else:
+                raise ScenarioError(source, dotted, f"{where} is not a table")
+        last = parts[-1]
+        if isinstance(node, list):
+            raise ScenarioError(source, dotted, "cannot replace a whole array entry")
+        if not isinstance(node, dict):
+            raise ScenarioError(source, dotted, "parent is not a table")
+        node[last] = value
+
+
+def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
+                   plant: str | None = None,
+                   overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Validate a raw TOML tree (as from ``tomllib``) into a :class:`Scenario`."""
+    import copy
+
+    tree = copy.deepcopy(raw)
+    if overrides:
+        apply_overrides(tree, overrides, source)
+    try:
+        return _build(tree, source, plant)
+    except _Bad as bad:
+        raise ScenarioError(source, bad.key, bad.problem) from None
+
+
+def load_scenario(path: str | Path, plant: str | None = None,
+                  overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Read and validate a scenario file.
+
+    Raises
+    ------
+    ScenarioError
+        On a missing/unreadable file, TOML syntax errors (with line and
+        column) and every schema violation.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(str(p), "", f"cannot read file: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(str(p), "", "not a UTF-8 text file") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(p), "", f"TOML syntax error: {exc}") from None
+    return parse_scenario(raw, str(p), plant=plant, overrides=overrides)
