@@ -1,0 +1,452 @@
+"""Two plants behind one interface: MuJoCo physics and the ideal kinematics.
+
+The controllers only see :class:`Plant`: poses in, wheel commands out, one
+control period per :meth:`Plant.step`. Both plants clip the commands to the
+same limits, ``±wheel_speed_max`` read from the compiled model's actuator
+ctrlrange (:func:`formation_mj.scene.fleet_geometry`), and both take their
+geometry from that model (:func:`make_plant` compiles the scene for both).
+
+* :class:`MujocoPlant`: ``control_period / timestep`` calls of
+  ``mujoco.mj_step`` per control period; the wheel velocity actuators'
+  ctrlrange does the clipping. Contacts are classified at every physics step.
+* :class:`KinematicPlant`: eq. 1 of Cosic et al. (2013),
+
+  .. math::
+
+     \\dot x = \\tfrac{r}{2}\\cos\\varphi\\,(\\omega_L+\\omega_D),\\quad
+     \\dot y = \\tfrac{r}{2}\\sin\\varphi\\,(\\omega_L+\\omega_D),\\quad
+     \\dot\\varphi = \\tfrac{r}{2b}(\\omega_D-\\omega_L),
+
+  integrated exactly over the control period with the wheel speeds held:
+  an arc of a circle, or a straight line when the yaw rate is 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
+
+import mujoco
+import numpy as np
+
+from formation_mj.contacts import (
+    ContactCollector,
+    ContactSamples,
+    GeometricOverlaps,
+    classify_contacts,
+)
+from formation_mj.geometry import FleetGeometry
+from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
+
+PLANT_KINDS = ("mujoco", "kinematic")
+
+_WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING)))
+
+
+class PhysicsError(RuntimeError):
+    """The simulated state became non-finite or MuJoCo raised a warning."""
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Map angles [rad] to (-pi, pi]; angles already in range are returned unchanged."""
+    a = np.asarray(a, dtype=float)
+    inside = (a > -np.pi) & (a <= np.pi)
+    return np.where(inside, a, np.pi - np.mod(np.pi - a, 2.0 * np.pi))
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What the controllers may use of a plant.
+
+    Attributes
+    ----------
+    geometry : FleetGeometry
+        Geometry and wheel limits, read from the compiled model.
+    control_period : float
+        Time advanced by one :meth:`step` [s].
+    kind : str
+        ``"mujoco"`` or ``"kinematic"``.
+    time : float
+        Simulated time since the start [s] (read-only).
+    """
+
+    geometry: FleetGeometry
+    control_period: float
+    kind: str
+
+    @property
+    def time(self) -> float: ...
+
+    def poses(self) -> np.ndarray:
+        """Poses (n, 3): x [m], y [m], phi [rad] in (-pi, pi]."""
+        ...
+
+    def wheel_speeds(self) -> np.ndarray:
+        """Actual [left, right] wheel angular speeds (n, 2) [rad/s]."""
+        ...
+
+    def step(self, wheel_cmd: np.ndarray) -> None:
+        """Apply [left, right] wheel commands (n, 2) [rad/s] for one control period."""
+        ...
+
+    def contact_samples(self) -> ContactSamples:
+        """Contact samples since the last call (then cleared)."""
+        ...
+
+
+def _checked_command(wheel_cmd: np.ndarray, n: int) -> np.ndarray:
+    cmd = np.asarray(wheel_cmd, dtype=float)
+    if cmd.shape != (n, 2):
+        raise ValueError(f"wheel_cmd must have shape ({n}, 2), got {cmd.shape}")
+    if not np.isfinite(cmd).all():
+        raise ValueError(f"wheel_cmd must be finite, got {cmd}")
+    return cmd
+
+
+def _check_period(control_period: float) -> float:
+    if not (np.isfinite(control_period) and control_period > 0):
+        raise ValueError(f"control_period must be positive, got {control_period}")
+    return float(control_period)
+
+
+class MujocoPlant:
+    """MuJoCo physics plant.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+        Scene compiled by :func:`formation_mj.scene.compile_scene`.
+    data : mujoco.MjData
+        Its data at the start state; the plant owns it from now on.
+    index : FleetIndex
+        Index arrays of ``model``.
+    geometry : FleetGeometry
+        :func:`formation_mj.scene.fleet_geometry` of ``model``.
+    control_period : float
+        Control period [s]; a whole multiple of ``model.opt.timestep``.
+    contact_screen : bool, optional
+        Skip contact classification for a control period when no two
+        entities can touch during it (default True). The test is
+        conservative: footprint gaps are compared with the distance each
+        robot can travel in one period from its current planar speed with
+        acceleration bounded by :attr:`ACCEL_BOUND` (above the wheel
+        traction limit), so the samples are the same as without the screen.
+
+    Raises
+    ------
+    ValueError
+        If ``control_period`` is not a whole multiple of the timestep.
+    """
+
+    kind = "mujoco"
+    ACCEL_BOUND = 40.0
+    """Bound on a free robot's planar acceleration for the contact screen [m/s^2]:
+    twice the traction limit mu g = 19.6 m/s^2 (wheel friction 2); the reach
+    (v + a T) T used with it doubles the a T^2 / 2 term once more."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        index: FleetIndex,
+        geometry: FleetGeometry,
+        control_period: float,
+        contact_screen: bool = True,
+    ) -> None:
+        control_period = _check_period(control_period)
+        dt = float(model.opt.timestep)
+        ratio = control_period / dt
+        nsub = round(ratio)
+        if nsub < 1 or abs(ratio - nsub) > 1e-9 * ratio:
+            raise ValueError(
+                f"control_period {control_period} s is not a whole multiple of the "
+                f"physics timestep {dt} s (ratio {ratio})"
+            )
+        self.model = model
+        self.data = data
+        self.index = index
+        self.geometry = geometry
+        self.control_period = control_period
+        self.n_substeps = nsub
+        self.contact_screen = contact_screen
+        self._dt = dt
+        self._periods = 0
+        self._act = index.actuator.reshape(-1)
+        self._collector = ContactCollector(geometric=False)
+        self._warnings = self._warning_counts()
+        n, m = geometry.n_robots, geometry.n_obstacles
+        ia, ib = np.triu_indices(n, 1)
+        ra, ob = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+        self._scr_a = np.concatenate([ia, ra.ravel()]).astype(np.intp)
+        self._scr_b = np.concatenate([ib, n + ob.ravel()]).astype(np.intp)
+        radii = np.concatenate([geometry.footprint_radius, geometry.obstacle_radii])
+        self._scr_rsum = radii[self._scr_a] + radii[self._scr_b]
+        self._scr_xy = np.zeros((n + m, 2))
+        self._scr_xy[n:] = geometry.obstacle_centers
+        self._scr_reach = np.zeros(n + m)
+        self._qpos_xy = index.qpos_pose[:, :2]
+        self._qvel_xy = index.qvel_pose[:, :2]
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the plant was created [s]."""
+        return self._periods * self.control_period
+
+    def poses(self) -> np.ndarray:
+        """Poses (n, 3) from qpos: x [m], y [m], phi [rad] wrapped to (-pi, pi]."""
+        q = self.data.qpos[self.index.qpos_pose]
+        q[:, 2] = wrap_angle(q[:, 2])
+        return q
+
+    def wheel_speeds(self) -> np.ndarray:
+        """Wheel joint speeds (n, 2) [rad/s], [left, right]."""
+        return self.data.qvel[self.index.qvel_wheel]
+
+    def _warning_counts(self) -> tuple[int, ...]:
+        w = self.data.warning
+        return tuple(w[i].number for i in range(len(_WARNING_NAMES)))
+
+    def _may_touch(self) -> bool:
+        """Whether two entities can touch during the next control period."""
+        if self._scr_a.shape[0] == 0:
+            return False
+        d = self.data
+        xy = self._scr_xy
+        n = self.geometry.n_robots
+        xy[:n] = d.qpos[self._qpos_xy]
+        vel = d.qvel[self._qvel_xy]
+        period = self.control_period
+        self._scr_reach[:n] = (np.hypot(vel[:, 0], vel[:, 1]) + self.ACCEL_BOUND * period) * period
+        diff = xy[self._scr_b] - xy[self._scr_a]
+        gap = np.hypot(diff[:, 0], diff[:, 1]) - self._scr_rsum
+        reach = self._scr_reach[self._scr_a] + self._scr_reach[self._scr_b]
+        return bool((gap <= reach + 1e-3).any())
+
+    def step(self, wheel_cmd: np.ndarray) -> None:
+        """Apply wheel commands and advance one control period.
+
+        Parameters
+        ----------
+        wheel_cmd : ndarray, shape (n, 2)
+            [left, right] wheel speed commands [rad/s]; the actuators'
+            ctrlrange clips them to ±wheel_speed_max.
+
+        Raises
+        ------
+        ValueError
+            If the command has the wrong shape or is not finite.
+        PhysicsError
+            If MuJoCo raised a warning or the state is not finite after the
+            period.
+        """
+        m, d = self.model, self.data
+        cmd = _checked_command(wheel_cmd, self.geometry.n_robots)
+        d.ctrl[self._act] = cmd.reshape(-1)
+        watch = (not self.contact_screen) or self._may_touch()
+        base = self._periods * self.n_substeps
+        dt = self._dt
+        geom_entity = self.index.geom_entity
+        collector = self._collector
+        step = mujoco.mj_step
+        for j in range(self.n_substeps):
+            step(m, d)
+            if watch and d.ncon:
+                con = d.contact
+                found = classify_contacts(con.geom, con.dist, con.pos, geom_entity)
+                if found is not None:
+                    collector.add((base + j) * dt, *found)
+        t0, t1 = self.time, (self._periods + 1) * self.control_period
+        self._periods += 1
+        self._check_state(t0, t1)
+
+    def _check_state(self, t0: float, t1: float) -> None:
+        counts = self._warning_counts()
+        if counts != self._warnings:
+            fired = [
+                f"{_WARNING_NAMES[i]} x{new - old} ({self._describe(i)})"
+                for i, (new, old) in enumerate(zip(counts, self._warnings, strict=True))
+                if new != old
+            ]
+            self._warnings = counts
+            raise PhysicsError(
+                f"MuJoCo warning during the control period t = [{t0:.6g}, {t1:.6g}] s: "
+                + ", ".join(fired)
+                + " (MuJoCo has reset the data; the run is invalid)"
+            )
+        d = self.data
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            raise PhysicsError(f"non-finite state at t = {t1:.6g} s (qpos or qvel)")
+
+    def _describe(self, warning: int) -> str:
+        """Where a warning points: joint of the dof / qpos index it reports."""
+        m = self.model
+        info = int(self.data.warning[warning].lastinfo)
+        kind = mujoco.mjtWarning
+        if warning in (kind.mjWARN_BADQVEL, kind.mjWARN_BADQACC) and 0 <= info < m.nv:
+            return f"dof {info}, joint {m.joint(int(m.dof_jntid[info])).name}"
+        if warning == kind.mjWARN_BADQPOS and 0 <= info < m.nq:
+            jnt = int(np.searchsorted(m.jnt_qposadr, info, side="right") - 1)
+            return f"qpos {info}, joint {m.joint(jnt).name}"
+        return f"info {info}"
+
+    def contact_samples(self) -> ContactSamples:
+        """MuJoCo contact samples since the last call (then cleared)."""
+        return self._collector.take()
+
+
+class KinematicPlant:
+    """Ideal plant: eq. 1 integrated exactly, vectorised over robots.
+
+    Parameters
+    ----------
+    geometry : FleetGeometry
+        Wheel radius r [m], half track b [m], limits [rad/s], footprints and
+        obstacles [m], read from the compiled model.
+    starts : ndarray, shape (n, 3)
+        Start poses [x m, y m, phi rad].
+    control_period : float
+        Control period T [s].
+    contact_height : float, optional
+        z of the geometric contact points [m] (default 0; :func:`make_plant`
+        passes the bumper centre height).
+
+    Notes
+    -----
+    With v = r/2 (wL + wD) and w = r/(2b) (wD - wL) held over T, h = w T::
+
+        phi(T) = phi + h
+        x(T)   = x + v T sinc(h/2) cos(phi + h/2)
+        y(T)   = y + v T sinc(h/2) sin(phi + h/2)
+
+    with sinc(u) = sin(u)/u, which is the chord of the arc of radius v/w and
+    tends to the straight line v T without cancellation as h -> 0 (numpy's
+    ``sinc`` is exactly 1 at 0).
+    """
+
+    kind = "kinematic"
+
+    def __init__(
+        self,
+        geometry: FleetGeometry,
+        starts: np.ndarray,
+        control_period: float,
+        contact_height: float = 0.0,
+    ) -> None:
+        n = geometry.n_robots
+        starts = np.asarray(starts, dtype=float)
+        if starts.shape != (n, 3) or not np.isfinite(starts).all():
+            raise ValueError(f"starts must be finite with shape ({n}, 3), got {starts.shape}")
+        self.geometry = geometry
+        self.control_period = _check_period(control_period)
+        self._pose = starts.copy()
+        self._pose[:, 2] = wrap_angle(self._pose[:, 2])
+        self._wheels = np.zeros((n, 2))
+        self._periods = 0
+        self._r = np.asarray(geometry.wheel_radius, dtype=float)
+        self._b = np.asarray(geometry.half_track, dtype=float)
+        self._wmax = np.asarray(geometry.wheel_speed_max, dtype=float)[:, None]
+        self._collector = ContactCollector(geometric=True)
+        self._overlaps = GeometricOverlaps(
+            np.asarray(geometry.footprint_radius, dtype=float),
+            np.asarray(geometry.obstacle_centers, dtype=float).reshape(-1, 2),
+            np.asarray(geometry.obstacle_radii, dtype=float),
+            height=contact_height,
+        )
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the start [s]."""
+        return self._periods * self.control_period
+
+    def poses(self) -> np.ndarray:
+        """Poses (n, 3): x [m], y [m], phi [rad] in (-pi, pi]."""
+        return self._pose.copy()
+
+    def wheel_speeds(self) -> np.ndarray:
+        """The last clipped command (n, 2) [rad/s] (zeros before the first step)."""
+        return self._wheels.copy()
+
+    def step(self, wheel_cmd: np.ndarray) -> None:
+        """Clip the commands to ±wheel_speed_max, move along eq. 1 for one period.
+
+        Parameters
+        ----------
+        wheel_cmd : ndarray, shape (n, 2)
+            [left, right] wheel speed commands [rad/s].
+
+        Raises
+        ------
+        ValueError
+            If the command has the wrong shape or is not finite.
+        """
+        cmd = _checked_command(wheel_cmd, self.geometry.n_robots)
+        w = np.clip(cmd, -self._wmax, self._wmax)
+        wl, wd = w[:, 0], w[:, 1]
+        period = self.control_period
+        v = 0.5 * self._r * (wl + wd)
+        h = self._r / (2.0 * self._b) * (wd - wl) * period
+        chord = v * period * np.sinc(h / (2.0 * np.pi))  # np.sinc(x) = sin(pi x)/(pi x)
+        mid = self._pose[:, 2] + 0.5 * h
+        self._pose[:, 0] += chord * np.cos(mid)
+        self._pose[:, 1] += chord * np.sin(mid)
+        self._pose[:, 2] = wrap_angle(self._pose[:, 2] + h)
+        self._wheels = w
+        self._periods += 1
+        found = self._overlaps(self._pose[:, :2])
+        if found is not None:
+            self._collector.add(self.time, *found)
+
+    def contact_samples(self) -> ContactSamples:
+        """Geometric footprint overlaps after each step since the last call (then cleared)."""
+        return self._collector.take()
+
+
+def make_plant(
+    kind: str,
+    robot_names: Sequence[str],
+    starts: np.ndarray,
+    wheel_speed_max: np.ndarray,
+    obstacle_centers: np.ndarray,
+    obstacle_radii: np.ndarray,
+    timestep: float,
+    control_period: float,
+    obstacle_height: float = 0.3,
+) -> MujocoPlant | KinematicPlant:
+    """Compile the scene and return the plant of the given kind.
+
+    Both kinds compile the MJCF scene and read their geometry and limits
+    from it (:func:`formation_mj.scene.fleet_geometry`).
+
+    Parameters
+    ----------
+    kind : str
+        ``"mujoco"`` or ``"kinematic"``.
+    robot_names, starts, wheel_speed_max, obstacle_centers, obstacle_radii, timestep,
+    obstacle_height
+        As in :func:`formation_mj.scene.build_scene` (m, rad, rad/s, s).
+    control_period : float
+        Control period [s]; for ``"mujoco"`` a whole multiple of ``timestep``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``kind`` or invalid scene parameters.
+    """
+    if kind not in PLANT_KINDS:
+        raise ValueError(f"unknown plant kind {kind!r}; expected one of {PLANT_KINDS}")
+    model, data = compile_scene(
+        robot_names,
+        starts,
+        wheel_speed_max,
+        obstacle_centers,
+        obstacle_radii,
+        timestep,
+        obstacle_height,
+    )
+    obstacles = obstacle_names(len(np.asarray(obstacle_radii).reshape(-1)))
+    geometry = fleet_geometry(model, robot_names, obstacles)
+    if kind == "mujoco":
+        index = FleetIndex.from_model(model, robot_names, obstacles)
+        return MujocoPlant(model, data, index, geometry, control_period)
+    bumper_z = float(data.geom_xpos[model.geom(f"{geometry.robot_names[0]}/bumper").id, 2])
+    return KinematicPlant(geometry, starts, control_period, contact_height=bumper_z)

@@ -1,0 +1,414 @@
+"""Compose the MuJoCo scene and read geometry and limits back from it.
+
+The robot is ``models/diffdrive/diffdrive.xml`` and the world (floor, light,
+the ``obstacle`` default class) is ``models/diffdrive/scene.xml``; this module
+assembles them with :class:`mujoco.MjSpec` and never writes XML by hand:
+
+1. ``scene.xml`` is loaded and the one robot it includes for standalone
+   viewing is deleted (body ``base`` with its subtree, and its actuators), so
+   the compiler options (``option`` of ``diffdrive.xml``: implicitfast,
+   elliptic cones) and the world come from the MJCF files.
+2. ``diffdrive.xml`` is attached once per robot, on a frame at the world
+   origin, with the prefix ``f"{name}/"`` (bodies ``leader/base``, joints
+   ``leader/x``, actuators ``follower1/left`` ...).
+3. Each robot's actuator ``ctrlrange`` is set to ``±wheel_speed_max[i]``.
+4. Each obstacle is its own static body ``obstacle{k}`` (1-based) holding one
+   cylinder geom ``obstacle{k}`` of class ``obstacle``, standing on the floor.
+5. **Start pose: a keyframe named** ``"start"`` (:data:`START_KEY`). The
+   planar slide joints are expressed in world axes (robot frames sit at the
+   origin with identity orientation), so ``qpos[x], qpos[y], qpos[yaw]`` *are*
+   the world pose (x [m], y [m], phi [rad]); the keyframe sets them and puts
+   ``z`` and the wheel angles at 0, i.e. wheels just touching the floor.
+   :func:`compile_scene` resets the data to that keyframe and calls
+   ``mj_forward``. ``mj_resetData`` without the keyframe would put every
+   robot at the origin.
+
+:func:`fleet_geometry` is the project's one source of truth for wheel radius,
+half track, footprint radius, wheel speed limits and obstacles.
+:class:`FleetIndex` holds the index arrays the hot path uses instead of
+named access.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from formation_mj.geometry import FleetGeometry
+
+ROBOT_FILE = "diffdrive.xml"
+SCENE_FILE = "scene.xml"
+START_KEY = "start"
+"""Name of the keyframe holding the start poses."""
+
+
+def model_dir() -> Path:
+    """Folder that holds ``diffdrive/``.
+
+    Returns
+    -------
+    Path
+        ``formation_mj/models`` when it exists (wheel install: hatchling
+        force-includes the top-level ``models/`` there), else ``<repo>/models``.
+    """
+    here = Path(__file__).resolve().parent
+    packaged = here / "models"
+    if (packaged / "diffdrive").is_dir():
+        return packaged
+    return here.parent / "models"
+
+
+def robot_xml() -> Path:
+    """Path of the robot MJCF, ``diffdrive/diffdrive.xml``."""
+    return model_dir() / "diffdrive" / ROBOT_FILE
+
+
+def scene_xml() -> Path:
+    """Path of the world MJCF, ``diffdrive/scene.xml``."""
+    return model_dir() / "diffdrive" / SCENE_FILE
+
+
+def obstacle_names(n_obstacles: int) -> tuple[str, ...]:
+    """Names of the obstacles, 1-based as in the paper: ``("obstacle1", ...)``."""
+    return tuple(f"obstacle{k}" for k in range(1, n_obstacles + 1))
+
+
+def _validated(
+    robot_names: Sequence[str],
+    starts: np.ndarray,
+    wheel_speed_max: np.ndarray,
+    obstacle_centers: np.ndarray,
+    obstacle_radii: np.ndarray,
+    timestep: float,
+    obstacle_height: float,
+) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    names = tuple(robot_names)
+    n = len(names)
+    if n == 0:
+        raise ValueError("at least one robot is needed")
+    if len(set(names)) != n:
+        raise ValueError(f"robot names must be unique, got {names}")
+    for name in names:
+        if not name or "/" in name or name.startswith("obstacle"):
+            raise ValueError(f"invalid robot name {name!r} (empty, contains '/' or 'obstacle*')")
+    starts = np.asarray(starts, dtype=float)
+    if starts.shape != (n, 3) or not np.isfinite(starts).all():
+        raise ValueError(f"starts must be finite with shape ({n}, 3), got {starts.shape}")
+    wmax = np.asarray(wheel_speed_max, dtype=float)
+    if wmax.shape != (n,) or not (np.isfinite(wmax).all() and (wmax > 0).all()):
+        raise ValueError(f"wheel_speed_max must be positive with shape ({n},), got {wmax}")
+    centers = np.asarray(obstacle_centers, dtype=float).reshape(-1, 2)
+    radii = np.asarray(obstacle_radii, dtype=float).reshape(-1)
+    if centers.shape[0] != radii.shape[0]:
+        raise ValueError(f"{centers.shape[0]} obstacle centres but {radii.shape[0]} obstacle radii")
+    if not (np.isfinite(centers).all() and np.isfinite(radii).all() and (radii > 0).all()):
+        raise ValueError("obstacle centres must be finite and radii positive")
+    if not (np.isfinite(timestep) and timestep > 0):
+        raise ValueError(f"timestep must be positive, got {timestep}")
+    if not (np.isfinite(obstacle_height) and obstacle_height > 0):
+        raise ValueError(f"obstacle_height must be positive, got {obstacle_height}")
+    return names, starts, wmax, centers, radii
+
+
+def _start_qpos(robot: mujoco.MjSpec, starts: np.ndarray) -> np.ndarray:
+    """Full-scene qpos [m, rad] for the start poses.
+
+    The robots are the only bodies with joints and are attached in order, so
+    the scene qpos is the robot's qpos0 tiled n times; the robot's own layout
+    is read from a compiled copy of the robot file (obstacles are static).
+    """
+    rm = robot.compile()
+    adr = [rm.jnt_qposadr[rm.joint(j).id] for j in ("x", "y", "yaw")]
+    qpos = np.tile(rm.qpos0, (starts.shape[0], 1))
+    qpos[:, adr] = starts
+    return qpos.reshape(-1)
+
+
+def build_scene(
+    robot_names: Sequence[str],
+    starts: np.ndarray,
+    wheel_speed_max: np.ndarray,
+    obstacle_centers: np.ndarray,
+    obstacle_radii: np.ndarray,
+    timestep: float,
+    obstacle_height: float = 0.3,
+) -> mujoco.MjSpec:
+    """Assemble the scene as an :class:`mujoco.MjSpec` (not compiled).
+
+    Parameters
+    ----------
+    robot_names : sequence of str, length n
+        Robot names, used as prefixes ``f"{name}/"``; index 0 is the leader.
+    starts : ndarray, shape (n, 3)
+        Start poses [x m, y m, phi rad], stored in the keyframe ``"start"``.
+    wheel_speed_max : ndarray, shape (n,)
+        Wheel speed limit of each robot [rad/s], set as actuator ctrlrange
+        ``±wheel_speed_max[i]`` on both wheels.
+    obstacle_centers : ndarray, shape (m, 2)
+        Obstacle cylinder axes in the plane [m].
+    obstacle_radii : ndarray, shape (m,)
+        Obstacle cylinder radii [m].
+    timestep : float
+        Physics timestep [s], written to ``option.timestep``.
+    obstacle_height : float, optional
+        Height of the obstacle cylinders [m], standing on the floor; must
+        exceed the bumper top (0.15 m) to be hit. Default 0.3.
+
+    Returns
+    -------
+    mujoco.MjSpec
+        The scene; compile it with ``spec.compile()`` and reset to keyframe
+        :data:`START_KEY`, or use :func:`compile_scene`.
+    """
+    names, starts, wmax, centers, radii = _validated(
+        robot_names,
+        starts,
+        wheel_speed_max,
+        obstacle_centers,
+        obstacle_radii,
+        timestep,
+        obstacle_height,
+    )
+    spec = mujoco.MjSpec.from_file(str(scene_xml()))
+    # Remove the robot scene.xml includes for standalone viewing.
+    spec.delete(spec.body("base"))
+    for actuator in list(spec.actuators):
+        spec.delete(actuator)
+    for sensor in list(spec.sensors):
+        spec.delete(sensor)
+    for key in list(spec.keys):
+        spec.delete(key)
+    # Attaching one child spec several times needs deep copies.
+    spec.copy_during_attach = True
+    spec.option.timestep = float(timestep)
+
+    robot = mujoco.MjSpec.from_file(str(robot_xml()))
+    for name, limit in zip(names, wmax, strict=True):
+        frame = spec.worldbody.add_frame(name=f"{name}/mount")
+        spec.attach(robot, frame=frame, prefix=f"{name}/")
+        for side in ("left", "right"):
+            spec.actuator(f"{name}/{side}").ctrlrange = [-float(limit), float(limit)]
+
+    obstacle_class = spec.find_default("obstacle")
+    half_height = 0.5 * float(obstacle_height)
+    for name, (cx, cy), radius in zip(obstacle_names(len(radii)), centers, radii, strict=True):
+        body = spec.worldbody.add_body(name=name, pos=[float(cx), float(cy), half_height])
+        body.add_geom(
+            default=obstacle_class,
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[float(radius), half_height, 0.0],
+        )
+
+    spec.add_key(name=START_KEY, time=0.0, qpos=_start_qpos(robot, starts).tolist())
+    return spec
+
+
+def compile_scene(
+    robot_names: Sequence[str],
+    starts: np.ndarray,
+    wheel_speed_max: np.ndarray,
+    obstacle_centers: np.ndarray,
+    obstacle_radii: np.ndarray,
+    timestep: float,
+    obstacle_height: float = 0.3,
+) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """Build and compile the scene; the data is at the start poses.
+
+    Parameters are those of :func:`build_scene`.
+
+    Returns
+    -------
+    model : mujoco.MjModel
+    data : mujoco.MjData
+        Reset to keyframe :data:`START_KEY`, ``mj_forward`` done.
+    """
+    spec = build_scene(
+        robot_names,
+        starts,
+        wheel_speed_max,
+        obstacle_centers,
+        obstacle_radii,
+        timestep,
+        obstacle_height,
+    )
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(START_KEY).id)
+    mujoco.mj_forward(model, data)
+    index = FleetIndex.from_model(model, robot_names, obstacle_names(len(obstacle_radii)))
+    placed = data.qpos[index.qpos_pose]
+    expected = np.asarray(starts, dtype=float)
+    if not np.allclose(placed, expected, rtol=0.0, atol=1e-12):
+        raise RuntimeError(f"start keyframe misplaced the robots: {placed} != {expected}")
+    return model, data
+
+
+@dataclass(frozen=True)
+class FleetIndex:
+    """Index arrays into a compiled scene, for vectorised access.
+
+    Attributes
+    ----------
+    robot_names : tuple[str, ...]
+        Robots, in entity order 0..n-1.
+    obstacle_names : tuple[str, ...]
+        Obstacles, entity order n..n+m-1.
+    qpos_pose : ndarray of int, shape (n, 3)
+        qpos addresses of the joints x [m], y [m], yaw [rad] of each robot.
+    qpos_z : ndarray of int, shape (n,)
+        qpos address of the vertical slide z [m] of each robot.
+    qvel_pose : ndarray of int, shape (n, 3)
+        qvel (dof) addresses of x, y [m/s] and yaw [rad/s] of each robot.
+    qvel_wheel : ndarray of int, shape (n, 2)
+        qvel (dof) addresses of the [left, right] wheel hinges [rad/s].
+    actuator : ndarray of int, shape (n, 2)
+        Actuator ids [left, right] (index into ``data.ctrl``).
+    geom_entity : ndarray of int, shape (ngeom,)
+        Entity of each geom: robot i for its ``bumper`` geom, n + k for
+        obstacle geom k, -1 for every other geom (floor, wheels, visuals).
+    """
+
+    robot_names: tuple[str, ...]
+    obstacle_names: tuple[str, ...]
+    qpos_pose: np.ndarray
+    qpos_z: np.ndarray
+    qvel_pose: np.ndarray
+    qvel_wheel: np.ndarray
+    actuator: np.ndarray
+    geom_entity: np.ndarray
+
+    @classmethod
+    def from_model(
+        cls,
+        model: mujoco.MjModel,
+        robot_names: Sequence[str],
+        obstacle_names: Sequence[str],
+    ) -> FleetIndex:
+        """Look every address up by name once.
+
+        Parameters
+        ----------
+        model : mujoco.MjModel
+            A scene compiled from :func:`build_scene`.
+        robot_names, obstacle_names : sequence of str
+            Entity names, in entity order.
+        """
+        robots = tuple(robot_names)
+        obstacles = tuple(obstacle_names)
+
+        def jid(name: str) -> int:
+            return model.joint(name).id
+
+        qpos_pose = np.array(
+            [[model.jnt_qposadr[jid(f"{r}/{j}")] for j in ("x", "y", "yaw")] for r in robots],
+            dtype=np.intp,
+        ).reshape(-1, 3)
+        qpos_z = np.array([model.jnt_qposadr[jid(f"{r}/z")] for r in robots], dtype=np.intp)
+        qvel_pose = np.array(
+            [[model.jnt_dofadr[jid(f"{r}/{j}")] for j in ("x", "y", "yaw")] for r in robots],
+            dtype=np.intp,
+        ).reshape(-1, 3)
+        qvel_wheel = np.array(
+            [[model.jnt_dofadr[jid(f"{r}/{s}_wheel")] for s in ("left", "right")] for r in robots],
+            dtype=np.intp,
+        ).reshape(-1, 2)
+        actuator = np.array(
+            [[model.actuator(f"{r}/{s}").id for s in ("left", "right")] for r in robots],
+            dtype=np.intp,
+        ).reshape(-1, 2)
+        geom_entity = np.full(model.ngeom, -1, dtype=np.intp)
+        for i, r in enumerate(robots):
+            geom_entity[model.geom(f"{r}/bumper").id] = i
+        for k, o in enumerate(obstacles):
+            geom_entity[model.geom(o).id] = len(robots) + k
+        for arr in (qpos_pose, qpos_z, qvel_pose, qvel_wheel, actuator, geom_entity):
+            arr.setflags(write=False)
+        return cls(
+            robots, obstacles, qpos_pose, qpos_z, qvel_pose, qvel_wheel, actuator, geom_entity
+        )
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.robot_names)
+
+    @property
+    def n_obstacles(self) -> int:
+        return len(self.obstacle_names)
+
+
+def fleet_geometry(
+    model: mujoco.MjModel,
+    robot_names: Sequence[str],
+    obstacle_names: Sequence[str],
+) -> FleetGeometry:
+    """Read geometry and wheel limits from the compiled model.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+        A scene compiled from :func:`build_scene`.
+    robot_names : sequence of str, length n
+        Robot names (prefixes), index 0 the leader.
+    obstacle_names : sequence of str, length m
+        Obstacle names (body and geom), e.g. :func:`obstacle_names` (m).
+
+    Returns
+    -------
+    FleetGeometry
+        ``wheel_radius`` [m] = ``geom_size[0]`` of the wheel geoms,
+        ``half_track`` b [m] = half the y distance between the wheel bodies,
+        ``footprint_radius`` [m] = ``geom_size[0]`` of ``{name}/bumper``,
+        ``wheel_speed_max`` [rad/s] = upper ``actuator_ctrlrange``,
+        obstacle centres [m] = body + geom position, radii [m] = ``geom_size[0]``.
+
+    Raises
+    ------
+    ValueError
+        If the two wheels of a robot differ in radius or limit, or a
+        ctrlrange is not symmetric.
+    """
+    robots = tuple(robot_names)
+    obstacles = tuple(obstacle_names)
+    n = len(robots)
+    wheel_radius = np.empty(n)
+    half_track = np.empty(n)
+    footprint = np.empty(n)
+    wmax = np.empty(n)
+    for i, r in enumerate(robots):
+        radii = [model.geom_size[model.geom(f"{r}/{s}_wheel").id, 0] for s in ("left", "right")]
+        if not np.isclose(radii[0], radii[1], rtol=1e-12, atol=0.0):
+            raise ValueError(f"{r}: left and right wheel radii differ: {radii}")
+        wheel_radius[i] = radii[0]
+        y_left = model.body_pos[model.body(f"{r}/left_wheel").id, 1]
+        y_right = model.body_pos[model.body(f"{r}/right_wheel").id, 1]
+        half_track[i] = 0.5 * (y_left - y_right)
+        footprint[i] = model.geom_size[model.geom(f"{r}/bumper").id, 0]
+        ranges = np.array(
+            [model.actuator_ctrlrange[model.actuator(f"{r}/{s}").id] for s in ("left", "right")]
+        )
+        if not (np.allclose(ranges[:, 0], -ranges[:, 1]) and np.isclose(*ranges[:, 1])):
+            raise ValueError(f"{r}: wheel ctrlranges must be symmetric and equal, got {ranges}")
+        wmax[i] = ranges[0, 1]
+    m = len(obstacles)
+    centers = np.empty((m, 2))
+    obstacle_radii = np.empty(m)
+    for k, o in enumerate(obstacles):
+        g = model.geom(o).id
+        body = model.geom_bodyid[g]
+        centers[k] = model.body_pos[body, :2] + model.geom_pos[g, :2]
+        obstacle_radii[k] = model.geom_size[g, 0]
+    return FleetGeometry(
+        robot_names=robots,
+        wheel_radius=wheel_radius,
+        half_track=half_track,
+        footprint_radius=footprint,
+        wheel_speed_max=wmax,
+        obstacle_names=obstacles,
+        obstacle_centers=centers,
+        obstacle_radii=obstacle_radii,
+    )
