@@ -14,9 +14,11 @@ Two gain presets are defined, selected by ``[control] preset``:
     unsaturated heading loop of eq. (5) has a per-period gain of
     (r/b)·a_phi = 3.73 > 2: it is only held by wheel saturation (bang-bang).
 ``"smooth"``
-    The documented well-behaved alternative: a_v = 1/r and a_phi = 0.5·b/r,
-    i.e. eq. (4) inverts eq. (1) exactly for the velocity and the heading
-    error closes by half each control period. Everything else as the paper.
+    The documented well-behaved alternative: a_v = 1/r (eq. (4) inverts
+    eq. (1) exactly for the speed) and a_phi = 0.2·b/r = 0.5, so the heading
+    error of eq. (5) closes by 20 % per control period (time constant about
+    45 ms at Ts = 0.01 s, slower than the wheels' spin-up can follow only
+    when saturated). Everything else as the paper.
 
 See README "Gain presets" for what each does on both plants, measured.
 """
@@ -104,7 +106,7 @@ class FollowerGains:
 
 #: Preset overrides applied on top of the paper's values (before user keys).
 #: r = 0.06 m and b = 0.15 m are the paper's; the compiled model has the same.
-_SMOOTH = {"a_v": 1.0 / 0.06, "a_phi": 0.5 * 0.15 / 0.06}
+_SMOOTH = {"a_v": 1.0 / 0.06, "a_phi": 0.2 * 0.15 / 0.06}
 PRESET_OVERRIDES: dict[str, dict[str, float]] = {"paper": {}, "smooth": _SMOOTH}
 
 

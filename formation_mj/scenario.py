@@ -71,7 +71,7 @@ class ObstacleSpec:
 
     Attributes
     ----------
-    name : default ``obstacle<k>``, 1-based as in the paper.
+    name : ``obstacle<k>``, 1-based as in the paper (the name of its MJCF body).
     center : axis position (x, y) [m].
     radius : cylinder radius [m].
     """
@@ -282,7 +282,7 @@ _PATH = {
 }
 _LEADER = {"start": _pose}
 _FOLLOWER = {"name": _name, "start": _pose, "p": _nonneg, "q": _number}
-_OBSTACLE = {"name": _name, "center": _vec2, "radius": _positive}
+_OBSTACLE = {"center": _vec2, "radius": _positive}
 _CONTROL = {
     "control_period": _positive, "saturation": _choice(("clip", "scale")),
     "preset": _choice(PRESETS), "leader": lambda v, k: v, "followers": lambda v, k: v,
@@ -313,20 +313,16 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
     obstacles: list[ObstacleSpec] = []
     for i, orr in enumerate(_array_of_tables(top.get("obstacles", []), "obstacles")):
         o = _table(orr, f"obstacles[{i + 1}]", _OBSTACLE, required=("center", "radius"))
-        obstacles.append(ObstacleSpec(o.get("name", f"obstacle{i + 1}"), o["center"],
-                                      o["radius"]))
+        obstacles.append(ObstacleSpec(f"obstacle{i + 1}", o["center"], o["radius"]))
 
     seen: dict[str, str] = {"leader": "leader"}
     for i, f in enumerate(followers):
         key = f"followers[{i + 1}].name"
+        if f.name.startswith("obstacle"):
+            raise _Bad(key, f"robot names may not start with 'obstacle', got {f.name!r}")
         if f.name in seen:
             raise _Bad(key, f"duplicate robot name {f.name!r} (also {seen[f.name]})")
         seen[f.name] = key
-    for i, o in enumerate(obstacles):
-        key = f"obstacles[{i + 1}].name"
-        if o.name in seen:
-            raise _Bad(key, f"duplicate name {o.name!r} (also {seen[o.name]})")
-        seen[o.name] = key
 
     control_raw = _table(top.get("control", {}), "control", _CONTROL)
     preset = control_raw.get("preset", "paper")

@@ -1,0 +1,317 @@
+"""The closed loop: scenario → scene → plant → references → controllers → wheels.
+
+One control step for all robots at once (numpy over robots):
+
+1. read poses and wheel speeds from the plant;
+2. leader reference from the planned trajectory; the realised leader path
+   grows; the switching logic updates (p_i, q_i); followers' references from
+   the realised path (eq. 2);
+3. nearest obstacle / robot (eqs. 6-7), the followers' scheduled Kp (eq. 11);
+4. TTC (eqs. 3-5), OAC and VAC (fuzzy, Tables 1-2), CC (eqs. 8-9),
+   saturation, anti-windup;
+5. record, then the plant advances one control period.
+
+:func:`prepare` does every check that needs the compiled model before
+anything is written; :func:`simulate` runs the loop into a preallocated
+:class:`Record`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formation_mj.contacts import ContactSamples, concat_samples, merge_events
+from formation_mj.control.combined import cc_weights, combine, saturate
+from formation_mj.control.fuzzy import ObstacleFuzzy, VehicleFuzzy
+from formation_mj.control.neighbours import nearest_obstacle, nearest_robot
+from formation_mj.control.switching import FormationSwitch
+from formation_mj.control.ttc import integrate_error, scheduled_kp, ttc, wrap
+from formation_mj.geometry import FleetGeometry
+from formation_mj.planner import PlanningError, Trajectory, plan_leader_trajectory
+from formation_mj.plants import PhysicsError, Plant, make_plant
+from formation_mj.references import LeaderPath, slot_poses
+from formation_mj.scenario import Scenario, ScenarioError
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A scenario with its compiled plant and planned leader trajectory."""
+
+    scenario: Scenario
+    plant: Plant
+    trajectory: Trajectory
+
+    @property
+    def geometry(self) -> FleetGeometry:
+        return self.plant.geometry
+
+
+def _starts(sc: Scenario) -> np.ndarray:
+    return np.array([sc.leader_start, *(f.start for f in sc.followers)], dtype=float)
+
+
+def _start_key(i: int) -> str:
+    return "leader.start" if i == 0 else f"followers[{i}].start"
+
+
+def prepare(sc: Scenario) -> Prepared:
+    """Compile the scene, check the starts and the goal, plan the leader's path.
+
+    Raises
+    ------
+    ScenarioError
+        A start pose inside an obstacle, two robots overlapping at the start,
+        the path start or goal inside an obstacle, or no collision-free path.
+    """
+    starts = _starts(sc)
+    wmax = np.array([sc.control.leader.wheel_speed_max]
+                    + [sc.control.followers.wheel_speed_max] * len(sc.followers))
+    centres = np.array([o.center for o in sc.obstacles], dtype=float).reshape(-1, 2)
+    radii = np.array([o.radius for o in sc.obstacles], dtype=float)
+    plant = make_plant(sc.plant, sc.robot_names, starts, wmax, centres, radii,
+                       sc.physics.timestep, sc.control.control_period)
+    g = plant.geometry
+    fp = g.footprint_radius
+    for i in range(g.n_robots):
+        for j, o in enumerate(sc.obstacles):
+            gap = float(np.hypot(*(starts[i, :2] - centres[j]))) - radii[j] - fp[i]
+            if gap < 0.0:
+                raise ScenarioError(sc.source, _start_key(i),
+                                    f"robot {g.robot_names[i]!r} starts inside {o.name} "
+                                    f"(footprint radius {fp[i]:.3f} m overlaps by "
+                                    f"{-gap:.3f} m)")
+        for j in range(i):
+            gap = float(np.hypot(*(starts[i, :2] - starts[j, :2]))) - fp[i] - fp[j]
+            if gap < 0.0:
+                raise ScenarioError(sc.source, _start_key(i),
+                                    f"robot {g.robot_names[i]!r} overlaps "
+                                    f"{g.robot_names[j]!r} at the start by {-gap:.3f} m "
+                                    f"(footprint radius {fp[i]:.3f} m)")
+    inflate = float(fp[0]) + sc.path.clearance
+    for key, point in (("path.start", sc.path.start), ("path.goal", sc.path.goal)):
+        for j, o in enumerate(sc.obstacles):
+            gap = float(np.hypot(*(np.array(point) - centres[j]))) - radii[j] - inflate
+            if gap < 0.0:
+                raise ScenarioError(sc.source, key,
+                                    f"{point} lies inside {o.name} inflated by the leader's "
+                                    f"footprint + path.clearance ({inflate:.3f} m), by "
+                                    f"{-gap:.3f} m")
+    waypoints = None if sc.path.waypoints is None else np.array(sc.path.waypoints)
+    try:
+        traj = plan_leader_trajectory(
+            np.array(sc.path.start), np.array(sc.path.goal), centres, radii,
+            inflate=inflate, speed=sc.path.speed, accel=sc.path.accel,
+            waypoints=waypoints, corner_radius=sc.path.corner_radius)
+    except PlanningError as exc:
+        key = "path.waypoints" if waypoints is not None else "path"
+        raise ScenarioError(sc.source, key, str(exc)) from None
+    return Prepared(sc, plant, traj)
+
+
+#: Per-robot time series recorded at every control step, shape (steps, robots).
+SERIES: tuple[str, ...] = (
+    "x", "y", "phi", "ref_x", "ref_y", "ref_phi", "cmd_left", "cmd_right",
+    "wheel_left", "wheel_right", "k1", "k2", "k3", "kp", "dw_oac", "dw_vac",
+    "tracking_error", "d_to", "d_tv", "formation_x", "formation_y",
+)
+
+
+@dataclass
+class Record:
+    """Preallocated recording of a run.
+
+    Attributes
+    ----------
+    t : (steps,) control-step times [s].
+    series : name → (steps, robots) float arrays (see :data:`SERIES`):
+        poses [m, rad], references, commanded wheel speeds after saturation
+        and actual wheel speeds [rad/s], CC weights, Kp [1/s], OAC/VAC
+        corrections K·Δω' [rad/s], |e_z| [m], gaps [m], formation-shape slot [m].
+    saturated : (steps, robots) a wheel command exceeded its limit.
+    convoy : (steps,) switching blend λ (0 formation, 1 convoy).
+    steps : number of steps actually run.
+    """
+
+    t: np.ndarray
+    series: dict[str, np.ndarray]
+    saturated: np.ndarray
+    convoy: np.ndarray
+    steps: int = 0
+    mode_switches: list[dict] = field(default_factory=list)
+    contacts: ContactSamples | None = None
+    final_pose: np.ndarray | None = None
+    failure: str | None = None
+    wall_time_s: float = 0.0
+
+    @classmethod
+    def allocate(cls, steps: int, robots: int) -> Record:
+        return cls(
+            t=np.zeros(steps),
+            series={k: np.zeros((steps, robots)) for k in SERIES},
+            saturated=np.zeros((steps, robots), dtype=bool),
+            convoy=np.zeros(steps),
+        )
+
+    def trimmed(self) -> Record:
+        """View of the first ``steps`` rows (after a run that stopped early)."""
+        n = self.steps
+        return Record(self.t[:n], {k: v[:n] for k, v in self.series.items()},
+                      self.saturated[:n], self.convoy[:n], n, self.mode_switches,
+                      self.contacts, self.final_pose, self.failure, self.wall_time_s)
+
+
+def _gain_rows(sc: Scenario) -> dict[str, np.ndarray]:
+    """Per-robot gain arrays: row 0 leader, rows 1.. followers."""
+    lg, fg = sc.control.leader, sc.control.followers
+    nf = len(sc.followers)
+
+    def row(leader: float, follower: float) -> np.ndarray:
+        return np.array([leader] + [follower] * nf, dtype=float)
+
+    return {
+        "ti": row(lg.ti, fg.ti), "k": row(lg.k, fg.k), "d0": row(lg.d0, fg.d0),
+        "a_v": row(lg.a_v, fg.a_v), "a_phi": row(lg.a_phi, fg.a_phi),
+        "k_oac": row(lg.k_oac, fg.k_oac), "k_vac": row(0.0, fg.k_vac),
+        "k1_min": row(lg.k1_min, fg.k1_min), "k2_max": row(lg.k2_max, fg.k2_max),
+        "k3_max": row(0.0, fg.k3_max), "d_ko": row(lg.d_ko, fg.d_ko),
+        "d_kv": row(1.0, fg.d_kv),
+    }
+
+
+ProgressFn = Callable[[int, int], None]
+
+
+def simulate(prep: Prepared, progress: ProgressFn | None = None) -> Record:
+    """Run the closed loop for the scenario's duration.
+
+    A :class:`~formation_mj.plants.PhysicsError` ends the run early; the
+    record then holds the steps done and ``failure`` says why.
+    """
+    sc, plant, traj = prep.scenario, prep.plant, prep.trajectory
+    g = plant.geometry
+    n, nf = g.n_robots, g.n_robots - 1
+    h = sc.control.control_period
+    steps = sc.n_steps
+    gains = _gain_rows(sc)
+    fg = sc.control.followers
+    fp = g.footprint_radius
+    wmax = g.wheel_speed_max
+    oac_leader = ObstacleFuzzy(sc.control.leader.d_ko)
+    oac_followers = ObstacleFuzzy(fg.d_ko)
+    vac = VehicleFuzzy(fg.d_kv)
+    rec = Record.allocate(steps, n)
+    ser = rec.series
+
+    pose = plant.poses()
+    path = LeaderPath(pose[0], capacity=steps + 1)
+    p_form = np.array([f.p for f in sc.followers], dtype=float)
+    q_form = np.array([f.q for f in sc.followers], dtype=float)
+    sw = sc.switching
+    switch = FormationSwitch(
+        p_form, q_form, fp[1:], g.obstacle_centers, g.obstacle_radii, sw.convoy_spacing,
+        sw.ramp_distance, sw.margin, sw.lookahead, sw.hold_distance, traj.path.s,
+        traj.path.xy, traj.path.heading, enabled=sw.enabled)
+    switch.check_start(pose[0, :2], float(pose[0, 2]))
+
+    e_int = np.zeros((n, 2))
+    kp = np.full(n, sc.control.leader.kp)
+    prev_pose = pose.copy()
+    prev_ref = None
+    samples: list[ContactSamples] = []
+    wall0 = time.perf_counter()
+    k = 0
+    try:
+        for k in range(steps):
+            t = k * h
+            pose = plant.poses()
+            wheels = plant.wheel_speeds()
+            path.append(pose[0])
+            # References: leader from the plan, followers from eq. (2).
+            ref_xy = np.empty((n, 2))
+            ref_phi = np.empty(n)
+            lxy, lphi, lvel = traj.sample(t)
+            ref_xy[0], ref_phi[0] = lxy, lphi
+            state = switch.update(pose[0, :2], float(pose[0, 2]), path.length,
+                                  traj.s_at(t))
+            if state.switched:
+                rec.mode_switches.append({"t": round(t, 9), "to": state.mode})
+            if nf:
+                ref_xy[1:], ref_phi[1:] = slot_poses(path, state.p, state.q)
+                form_xy, _ = slot_poses(path, p_form, q_form)
+            v_ref = np.empty((n, 2))
+            v_ref[0] = lvel
+            v_ref[1:] = 0.0 if prev_ref is None else (ref_xy[1:] - prev_ref) / h
+            prev_ref = ref_xy[1:].copy()
+            # Perception: eqs. (6), (7).
+            vel = (pose[:, :2] - prev_pose[:, :2]) / h
+            prev_pose = pose
+            obs = nearest_obstacle(pose, fp, g.obstacle_centers, g.obstacle_radii)
+            veh = nearest_robot(pose, vel, fp)
+            d_tv = veh.gap.copy()
+            d_tv[0] = np.inf  # the leader has no VAC (paper §4)
+            if nf:
+                d_min = np.minimum(obs.gap[1:], veh.gap[1:])
+                kp[1:] = scheduled_kp(d_min, fg.kp_min, fg.kp_max, fg.d_c1, fg.d_c2)
+            # TTC, eqs. (3)-(5).
+            out = ttc(pose, ref_xy, ref_phi, v_ref, e_int, kp, gains["ti"], gains["k"],
+                      gains["d0"], gains["a_v"], gains["a_phi"], h)
+            # OAC, VAC: fuzzy, eqs. (6)-(7), Tables 1-2.
+            dw_oac = np.empty(n)
+            dw_oac[:1] = oac_leader.evaluate(obs.gap[:1], obs.bearing[:1])
+            dw_vac = np.zeros(n)
+            if nf:
+                dw_oac[1:] = oac_followers.evaluate(obs.gap[1:], obs.bearing[1:])
+                dw_vac[1:] = vac.evaluate(veh.gap[1:], veh.bearing[1:],
+                                          veh.closing_velocity[1:])
+            dw_oac *= gains["k_oac"]
+            dw_vac *= gains["k_vac"]
+            # CC, eqs. (8)-(9), saturation and anti-windup.
+            k1, k2, k3 = cc_weights(obs.gap, d_tv, gains["k1_min"], gains["k2_max"],
+                                    gains["k3_max"], gains["d_ko"], gains["d_kv"])
+            w_l, w_r = combine(out.w_left, out.w_right, dw_oac, dw_vac, k1, k2, k3)
+            w_l, w_r, sat = saturate(w_l, w_r, wmax, sc.control.saturation)
+            e_int = integrate_error(e_int, out, sat, h)
+
+            rec.t[k] = t
+            for name, val in (
+                ("x", pose[:, 0]), ("y", pose[:, 1]), ("phi", pose[:, 2]),
+                ("ref_x", ref_xy[:, 0]), ("ref_y", ref_xy[:, 1]), ("ref_phi", wrap(ref_phi)),
+                ("cmd_left", w_l), ("cmd_right", w_r), ("wheel_left", wheels[:, 0]),
+                ("wheel_right", wheels[:, 1]), ("k1", k1), ("k2", k2), ("k3", k3),
+                ("kp", kp), ("dw_oac", dw_oac), ("dw_vac", dw_vac),
+                ("tracking_error", np.hypot(out.error[:, 0], out.error[:, 1])),
+                ("d_to", obs.gap), ("d_tv", veh.gap),
+            ):
+                ser[name][k] = val
+            if nf:
+                ser["formation_x"][k, 1:] = form_xy[:, 0]
+                ser["formation_y"][k, 1:] = form_xy[:, 1]
+            ser["formation_x"][k, 0], ser["formation_y"][k, 0] = pose[0, 0], pose[0, 1]
+            rec.saturated[k] = sat
+            rec.convoy[k] = state.lam
+
+            plant.step(np.stack([w_l, w_r], axis=1))
+            samples.append(plant.contact_samples())
+            rec.steps = k + 1
+            if progress is not None and (k & 63) == 0:
+                progress(k + 1, steps)
+    except PhysicsError as exc:
+        rec.failure = str(exc)
+    rec.wall_time_s = time.perf_counter() - wall0
+    if progress is not None:
+        progress(rec.steps, steps)
+    rec.final_pose = plant.poses()
+    rec.contacts = concat_samples(samples, geometric=plant.kind != "mujoco")
+    return rec
+
+
+def contact_events(prep: Prepared, rec: Record) -> list[dict]:
+    """Contact events of the run (merged per pair, see :mod:`formation_mj.contacts`)."""
+    gap = (prep.scenario.physics.timestep if prep.plant.kind == "mujoco"
+           else prep.scenario.control.control_period)
+    assert rec.contacts is not None
+    return merge_events(rec.contacts, prep.geometry.entity_names, gap=1.5 * gap)
