@@ -33,6 +33,18 @@ def _f(x: float) -> float | None:
     return round(x, 9) if np.isfinite(x) else None
 
 
+def _event_json(ev: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in ev.items():
+        if isinstance(v, float | np.floating):
+            out[k] = _f(v)
+        elif isinstance(v, list | tuple | np.ndarray):
+            out[k] = [_f(x) for x in v]
+        else:
+            out[k] = v
+    return out
+
+
 def min_robot_gap(rec: Record, footprint: np.ndarray) -> float:
     """Smallest footprint gap between any two robots over the run [m]."""
     x, y = rec.series["x"], rec.series["y"]
@@ -99,9 +111,14 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
         "robots": robots,
         "min_robot_gap_m": _f(min_robot_gap(r, g.footprint_radius)),
         "footprint_radius_m": _f(float(g.footprint_radius[0])),
-        "contacts": [
-            {k: (_f(v) if isinstance(v, float) else v) for k, v in ev.items()}
-            for ev in contact_events(prep, r)
+        "wheel_speed_max_rad_s": {n: _f(w) for n, w in zip(g.robot_names, g.wheel_speed_max,
+                                                            strict=True)},
+        "obstacles": [
+            {"name": n, "center": [_f(c[0]), _f(c[1])], "radius": _f(r)}
+            for n, c, r in zip(g.obstacle_names, g.obstacle_centers, g.obstacle_radii,
+                               strict=True)
         ],
+        "goal": [_f(sc.path.goal[0]), _f(sc.path.goal[1])],
+        "contacts": [_event_json(ev) for ev in contact_events(prep, r)],
         "mode_switches": r.mode_switches,
     }

@@ -19,8 +19,9 @@ anything is written; :func:`simulate` runs the loop into a preallocated
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -185,11 +186,26 @@ def _gain_rows(sc: Scenario) -> dict[str, np.ndarray]:
 ProgressFn = Callable[[int, int], None]
 
 
-def simulate(prep: Prepared, progress: ProgressFn | None = None) -> Record:
+class StepObserver(Protocol):
+    """Something that streams a run while it happens (e.g. the MCAP sink).
+
+    ``on_step(k, rec)`` is called after row ``k`` of ``rec`` has been written
+    (``rec.steps == k + 1``); ``close(rec)`` once at the end, also after a
+    physics failure or an interrupt.
+    """
+
+    def on_step(self, k: int, rec: Record) -> None: ...
+
+    def close(self, rec: Record) -> None: ...
+
+
+def simulate(prep: Prepared, progress: ProgressFn | None = None,
+             observers: Sequence[StepObserver] = ()) -> Record:
     """Run the closed loop for the scenario's duration.
 
     A :class:`~formation_mj.plants.PhysicsError` ends the run early; the
-    record then holds the steps done and ``failure`` says why.
+    record then holds the steps done and ``failure`` says why. Observers
+    see every step as it is recorded and are closed however the loop ends.
     """
     sc, plant, traj = prep.scenario, prep.plant, prep.trajectory
     g = plant.geometry
@@ -217,6 +233,11 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None) -> Record:
         traj.path.xy, traj.path.heading, enabled=sw.enabled)
     switch.check_start(pose[0, :2], float(pose[0, 2]))
 
+    # The leader's reference at every control step, computed at once.
+    t_all = np.arange(steps) * h
+    lead_xy, lead_phi, lead_vel = traj.sample(t_all)
+    lead_sigma = traj.s_at(t_all)
+
     e_int = np.zeros((n, 2))
     kp = np.full(n, sc.control.leader.kp)
     prev_pose = pose.copy()
@@ -233,17 +254,16 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None) -> Record:
             # References: leader from the plan, followers from eq. (2).
             ref_xy = np.empty((n, 2))
             ref_phi = np.empty(n)
-            lxy, lphi, lvel = traj.sample(t)
-            ref_xy[0], ref_phi[0] = lxy, lphi
+            ref_xy[0], ref_phi[0] = lead_xy[k], lead_phi[k]
             state = switch.update(pose[0, :2], float(pose[0, 2]), path.length,
-                                  traj.s_at(t))
+                                  float(lead_sigma[k]))
             if state.switched:
                 rec.mode_switches.append({"t": round(t, 9), "to": state.mode})
             if nf:
                 ref_xy[1:], ref_phi[1:] = slot_poses(path, state.p, state.q)
                 form_xy, _ = slot_poses(path, p_form, q_form)
             v_ref = np.empty((n, 2))
-            v_ref[0] = lvel
+            v_ref[0] = lead_vel[k]
             v_ref[1:] = 0.0 if prev_ref is None else (ref_xy[1:] - prev_ref) / h
             prev_ref = ref_xy[1:].copy()
             # Perception: eqs. (6), (7).
@@ -297,10 +317,15 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None) -> Record:
             plant.step(np.stack([w_l, w_r], axis=1))
             samples.append(plant.contact_samples())
             rec.steps = k + 1
+            for obs_ in observers:
+                obs_.on_step(k, rec)
             if progress is not None and (k & 63) == 0:
                 progress(k + 1, steps)
     except PhysicsError as exc:
         rec.failure = str(exc)
+    finally:
+        for obs_ in observers:
+            obs_.close(rec)
     rec.wall_time_s = time.perf_counter() - wall0
     if progress is not None:
         progress(rec.steps, steps)

@@ -7,7 +7,7 @@ from formation_mj.references import LeaderPath, slot_poses
 
 def drive_circle(radius: float, arc: float, step: float = 0.001) -> LeaderPath:
     """Leader driven counter-clockwise on a circle centred at the origin from (R, 0)."""
-    n = int(round(arc / step))
+    n = round(arc / step)
     path = LeaderPath(np.array([radius, 0.0, np.pi / 2]), capacity=n + 1)
     for k in range(1, n + 1):
         th = k * step / radius
