@@ -28,6 +28,7 @@ from typing import Protocol, runtime_checkable
 
 import mujoco
 import numpy as np
+from scipy.spatial import cKDTree
 
 from formation_mj.contacts import (
     ContactCollector,
@@ -35,7 +36,7 @@ from formation_mj.contacts import (
     GeometricOverlaps,
     classify_contacts,
 )
-from formation_mj.geometry import FleetGeometry
+from formation_mj.geometry import FleetGeometry, ObstacleIndex
 from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
 
 PLANT_KINDS = ("mujoco", "kinematic")
@@ -174,16 +175,7 @@ class MujocoPlant:
         self._act = index.actuator.reshape(-1)
         self._collector = ContactCollector(geometric=False)
         self._warnings = self._warning_counts()
-        n, m = geometry.n_robots, geometry.n_obstacles
-        ia, ib = np.triu_indices(n, 1)
-        ra, ob = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
-        self._scr_a = np.concatenate([ia, ra.ravel()]).astype(np.intp)
-        self._scr_b = np.concatenate([ib, n + ob.ravel()]).astype(np.intp)
-        radii = np.concatenate([geometry.footprint_radius, geometry.obstacle_radii])
-        self._scr_rsum = radii[self._scr_a] + radii[self._scr_b]
-        self._scr_xy = np.zeros((n + m, 2))
-        self._scr_xy[n:] = geometry.obstacle_centers
-        self._scr_reach = np.zeros(n + m)
+        self._obstacles = ObstacleIndex(geometry.obstacle_centers, geometry.obstacle_radii)
         self._qpos_xy = index.qpos_pose[:, :2]
         self._qvel_xy = index.qvel_pose[:, :2]
 
@@ -207,20 +199,38 @@ class MujocoPlant:
         return tuple(w[i].number for i in range(len(_WARNING_NAMES)))
 
     def _may_touch(self) -> bool:
-        """Whether two entities can touch during the next control period."""
-        if self._scr_a.shape[0] == 0:
-            return False
+        """Whether two entities can touch during the next control period.
+
+        Conservative: each robot can travel at most ``reach`` = (speed +
+        ACCEL_BOUND·T)·T in the period; a pair can touch only if its gap is
+        within the sum of the reaches. The nearest obstacle per robot comes
+        from a k-d tree in large scenes; robot pairs are checked against the
+        largest reach and footprint, which only makes the screen more
+        conservative.
+        """
         d = self.data
-        xy = self._scr_xy
-        n = self.geometry.n_robots
-        xy[:n] = d.qpos[self._qpos_xy]
-        vel = d.qvel[self._qvel_xy]
+        g = self.geometry
         period = self.control_period
-        self._scr_reach[:n] = (np.hypot(vel[:, 0], vel[:, 1]) + self.ACCEL_BOUND * period) * period
-        diff = xy[self._scr_b] - xy[self._scr_a]
-        gap = np.hypot(diff[:, 0], diff[:, 1]) - self._scr_rsum
-        reach = self._scr_reach[self._scr_a] + self._scr_reach[self._scr_b]
-        return bool((gap <= reach + 1e-3).any())
+        xy = d.qpos[self._qpos_xy]
+        vel = d.qvel[self._qvel_xy]
+        reach = (np.hypot(vel[:, 0], vel[:, 1]) + self.ACCEL_BOUND * period) * period
+        slack = 1e-3
+        if g.n_obstacles:
+            gap, _ = self._obstacles.nearest(xy)
+            if bool((gap - g.footprint_radius <= reach + slack).any()):
+                return True
+        n = g.n_robots
+        if n < 2:
+            return False
+        if n <= 32:
+            diff = xy[None, :, :] - xy[:, None, :]
+            dist = np.hypot(diff[..., 0], diff[..., 1])
+            np.fill_diagonal(dist, np.inf)
+            nearest = dist.min(axis=1)
+        else:
+            nearest = cKDTree(xy).query(xy, k=2)[0][:, 1]
+        bound = nearest - g.footprint_radius - float(g.footprint_radius.max())
+        return bool((bound <= reach + float(reach.max()) + slack).any())
 
     def step(self, wheel_cmd: np.ndarray) -> None:
         """Apply wheel commands and advance one control period.

@@ -31,7 +31,7 @@ from formation_mj.control.fuzzy import ObstacleFuzzy, VehicleFuzzy
 from formation_mj.control.neighbours import nearest_obstacle, nearest_robot
 from formation_mj.control.switching import FormationSwitch
 from formation_mj.control.ttc import integrate_error, scheduled_kp, ttc, wrap
-from formation_mj.geometry import FleetGeometry
+from formation_mj.geometry import FleetGeometry, ObstacleIndex
 from formation_mj.planner import PlanningError, Trajectory, plan_leader_trajectory
 from formation_mj.plants import PhysicsError, Plant, make_plant
 from formation_mj.references import LeaderPath, slot_poses
@@ -219,6 +219,7 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     oac_leader = ObstacleFuzzy(sc.control.leader.d_ko)
     oac_followers = ObstacleFuzzy(fg.d_ko)
     vac = VehicleFuzzy(fg.d_kv)
+    obstacle_index = ObstacleIndex(g.obstacle_centers, g.obstacle_radii)
     rec = Record.allocate(steps, n)
     ser = rec.series
 
@@ -260,8 +261,10 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             if state.switched:
                 rec.mode_switches.append({"t": round(t, 9), "to": state.mode})
             if nf:
-                ref_xy[1:], ref_phi[1:] = slot_poses(path, state.p, state.q)
-                form_xy, _ = slot_poses(path, p_form, q_form)
+                both_xy, both_phi = slot_poses(path, np.concatenate((state.p, p_form)),
+                                               np.concatenate((state.q, q_form)))
+                ref_xy[1:], ref_phi[1:] = both_xy[:nf], both_phi[:nf]
+                form_xy = both_xy[nf:]
             v_ref = np.empty((n, 2))
             v_ref[0] = lead_vel[k]
             v_ref[1:] = 0.0 if prev_ref is None else (ref_xy[1:] - prev_ref) / h
@@ -269,7 +272,8 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             # Perception: eqs. (6), (7).
             vel = (pose[:, :2] - prev_pose[:, :2]) / h
             prev_pose = pose
-            obs = nearest_obstacle(pose, fp, g.obstacle_centers, g.obstacle_radii)
+            obs = nearest_obstacle(pose, fp, g.obstacle_centers, g.obstacle_radii,
+                                   obstacle_index)
             veh = nearest_robot(pose, vel, fp)
             d_tv = veh.gap.copy()
             d_tv[0] = np.inf  # the leader has no VAC (paper §4)
@@ -279,14 +283,22 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             # TTC, eqs. (3)-(5).
             out = ttc(pose, ref_xy, ref_phi, v_ref, e_int, kp, gains["ti"], gains["k"],
                       gains["d0"], gains["a_v"], gains["a_phi"], h)
-            # OAC, VAC: fuzzy, eqs. (6)-(7), Tables 1-2.
-            dw_oac = np.empty(n)
-            dw_oac[:1] = oac_leader.evaluate(obs.gap[:1], obs.bearing[:1])
+            # OAC, VAC: fuzzy, eqs. (6)-(7), Tables 1-2. No rule fires beyond the
+            # activation distance (output 0), so only robots inside it are evaluated.
+            dw_oac = np.zeros(n)
             dw_vac = np.zeros(n)
-            if nf:
-                dw_oac[1:] = oac_followers.evaluate(obs.gap[1:], obs.bearing[1:])
-                dw_vac[1:] = vac.evaluate(veh.gap[1:], veh.bearing[1:],
-                                          veh.closing_velocity[1:])
+            near = np.flatnonzero(obs.gap < gains["d_ko"])
+            if near.size:
+                lead = near[near == 0]
+                if lead.size:
+                    dw_oac[0] = oac_leader.evaluate(obs.gap[:1], obs.bearing[:1])[0]
+                fol = near[near > 0]
+                if fol.size:
+                    dw_oac[fol] = oac_followers.evaluate(obs.gap[fol], obs.bearing[fol])
+            close = np.flatnonzero(d_tv < gains["d_kv"])
+            if close.size:
+                dw_vac[close] = vac.evaluate(veh.gap[close], veh.bearing[close],
+                                             veh.closing_velocity[close])
             dw_oac *= gains["k_oac"]
             dw_vac *= gains["k_vac"]
             # CC, eqs. (8)-(9), saturation and anti-windup.

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_mj.control.ttc import wrap
+from formation_mj.geometry import ObstacleIndex
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,8 @@ class Nearest:
     gap : (n,) footprint-to-object gap [m]; inf when there is none.
     bearing : (n,) bearing in the robot frame [rad], > 0 = on the left.
     index : (n,) index of the object, -1 when there is none.
+    (``nearest_obstacle`` takes an optional :class:`ObstacleIndex` built
+    once per scene; without it the query is brute force.)
     closing_velocity : (n,) -d gap/dt [m/s] (robots only; zeros for obstacles).
     """
 
@@ -45,7 +48,7 @@ def _empty(n: int) -> Nearest:
 
 
 def nearest_obstacle(pose: np.ndarray, footprint: np.ndarray, centres: np.ndarray,
-                     radii: np.ndarray) -> Nearest:
+                     radii: np.ndarray, index: ObstacleIndex | None = None) -> Nearest:
     """Nearest obstacle by gap, for every robot (eq. 6).
 
     Parameters
@@ -58,14 +61,12 @@ def nearest_obstacle(pose: np.ndarray, footprint: np.ndarray, centres: np.ndarra
     n = pose.shape[0]
     if len(radii) == 0:
         return _empty(n)
-    delta = centres[None, :, :] - pose[:, None, :2]
-    dist = np.hypot(delta[..., 0], delta[..., 1])
-    gaps = dist - radii[None, :] - footprint[:, None]
-    j = np.argmin(gaps, axis=1)
-    rows = np.arange(n)
-    d = delta[rows, j]
+    if index is None:
+        index = ObstacleIndex(centres, radii, brute_limit=len(radii))
+    gap, j = index.nearest(pose[:, :2])
+    d = centres[j] - pose[:, :2]
     bearing = wrap(np.arctan2(d[:, 1], d[:, 0]) - pose[:, 2])
-    return Nearest(gaps[rows, j], bearing, j, np.zeros(n))
+    return Nearest(gap - footprint, bearing, j, np.zeros(n))
 
 
 def nearest_robot(pose: np.ndarray, velocity: np.ndarray, footprint: np.ndarray) -> Nearest:

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_mj.geometry import ObstacleIndex
+
 
 @dataclass(frozen=True)
 class SwitchState:
@@ -51,14 +53,11 @@ class SwitchState:
     switched: bool
 
 
-def _blocked(points: np.ndarray, clearance: np.ndarray, centres: np.ndarray,
-             radii: np.ndarray) -> np.ndarray:
+def _blocked(points: np.ndarray, clearance: np.ndarray, index: ObstacleIndex) -> np.ndarray:
     """True where a point (..., 2) lies within clearance (...) of any obstacle."""
-    if len(radii) == 0:
-        return np.zeros(points.shape[:-1], dtype=bool)
-    d = points[..., None, :] - centres
-    dist = np.hypot(d[..., 0], d[..., 1])
-    return np.any(dist < radii + clearance[..., None], axis=-1)
+    shape = points.shape[:-1]
+    flat = index.blocked(points.reshape(-1, 2), np.broadcast_to(clearance, shape).reshape(-1))
+    return flat.reshape(shape)
 
 
 class FormationSwitch:
@@ -89,8 +88,7 @@ class FormationSwitch:
         rank[order] = np.arange(1, nf + 1)
         self.p_convoy = rank * convoy_spacing
         self._clear = np.asarray(footprint, dtype=float) + margin
-        self._centres = centres
-        self._radii = radii
+        self._index = ObstacleIndex(centres, radii)
         self._ramp = ramp_distance
         self._lookahead = lookahead
         self._hold = hold_distance
@@ -106,8 +104,7 @@ class FormationSwitch:
         if self._enabled and len(self._plan_s):
             normal = np.stack([np.sin(plan_heading), -np.cos(plan_heading)], axis=-1)
             slots = plan_xy[None, :, :] + self.q_form[:, None, None] * normal[None]
-            hit = np.any(_blocked(slots, np.repeat(self._clear[:, None], len(plan_s), 1),
-                                  centres, radii), axis=0)
+            hit = np.any(_blocked(slots, self._clear[:, None], self._index), axis=0)
             nxt = np.where(hit, self._plan_s, np.inf)
             self._plan_next = np.minimum.accumulate(nxt[::-1])[::-1]
         else:
@@ -122,8 +119,7 @@ class FormationSwitch:
         sig = np.linspace(-float(self._reach.max()), 0.0, 41)
         pts = start_xy + sig[:, None] * h
         slots = pts[None, :, :] + self.q_form[:, None, None] * n
-        hit = _blocked(slots, np.repeat(self._clear[:, None], len(sig), 1),
-                       self._centres, self._radii)
+        hit = _blocked(slots, self._clear[:, None], self._index)
         last = np.where(hit, sig[None, :], -np.inf).max(axis=1)
         self._last_blocked = np.maximum(self._last_blocked, last)
 
@@ -141,7 +137,7 @@ class FormationSwitch:
         if self._enabled:
             n = np.array([np.sin(leader_phi), -np.cos(leader_phi)])
             slots = leader_xy + self.q_form[:, None] * n
-            hit = _blocked(slots, self._clear, self._centres, self._radii)
+            hit = _blocked(slots, self._clear, self._index)
             self._last_blocked = np.where(hit, s, self._last_blocked)
             j = int(np.searchsorted(self._plan_s, sigma_ref, side="left"))
             j = min(j, len(self._plan_s) - 1)

@@ -1,0 +1,340 @@
+"""``formation-mj bench``: what the testbed costs against bare MuJoCo stepping.
+
+Every figure is the median of several repetitions measured side by side in
+one process, because the machines this runs on are shared and noisy: the
+targets are *ratios* (closed loop over bare physics), absolute seconds are
+reported for reference only.
+
+Keys written by ``--json`` (see README "Performance"):
+
+``bare_physics_s``
+    The paper scenario's compiled model stepped for the same number of
+    physics steps with constant wheel commands, nothing else.
+``closed_loop_s``
+    The full paper run on the MuJoCo plant (controllers, references,
+    switching, contact classification, metrics), sinks off.
+``closed_loop_over_bare``, ``with_sinks_over_bare``, ``figures_s``,
+``real_time_factor``
+    Ratios and the figure-drawing time (the sinks' run writes rrd, mcap,
+    parquet and metrics; figures are timed on their own).
+``fuzzy_per_eval_us``, ``skfuzzy_per_eval_us``, ``fuzzy_speedup_vs_skfuzzy``,
+``fuzzy_max_abs_diff``
+    The batched OAC/VAC against skfuzzy's ``ControlSystemSimulation.compute()``
+    on the same inputs, per robot-evaluation.
+``scaling``
+    N = 3, 10, 30, 100 robots (a leader and N-1 followers in a generated
+    grid formation) among 2N obstacles: bare and closed-loop seconds, their
+    ratio, and controller (non-physics) time per control step.
+``peak_rss_mb``
+    Peak resident memory of a child process running the N = 100 case for
+    60 s of simulated time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formation_mj.scenario import Scenario, load_scenario, parse_scenario
+
+PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"
+
+
+def _paper_path() -> Path:
+    """The paper scenario: from a source checkout, else the installed copy."""
+    for p in (PAPER, Path.cwd() / "scenarios" / "paper.toml"):
+        if p.exists():
+            return p
+    raise FileNotFoundError("scenarios/paper.toml not found (run from the repository)")
+
+
+def _median(fn: Callable[[], float], reps: int) -> float:
+    return statistics.median(fn() for _ in range(reps))
+
+
+def bare_seconds(sc: Scenario) -> float:
+    """Seconds to step the scenario's compiled model with constant commands."""
+    import mujoco
+
+    from formation_mj.simulation import prepare
+
+    plant = prepare(sc).plant
+    m, d = plant.model, plant.data
+    d.ctrl[:] = 5.0
+    steps = sc.n_steps * sc.n_substeps
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step(m, d)
+    return time.perf_counter() - t0
+
+
+class _TimedPlant:
+    """Plant proxy that accumulates the wall time spent in ``step``."""
+
+    def __init__(self, plant: Any) -> None:
+        self._plant = plant
+        self.step_s = 0.0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._plant, name)
+
+    def step(self, cmd: np.ndarray) -> None:
+        t0 = time.perf_counter()
+        self._plant.step(cmd)
+        self.step_s += time.perf_counter() - t0
+
+
+def closed_loop(sc: Scenario) -> tuple[float, float]:
+    """(seconds for simulate + metrics, seconds of it spent in plant.step)."""
+    from formation_mj.metrics import compute_metrics
+    from formation_mj.simulation import Prepared, prepare, simulate
+
+    prep = prepare(sc)
+    timed = _TimedPlant(prep.plant)
+    prep = Prepared(sc, timed, prep.trajectory)  # type: ignore[arg-type]
+    t0 = time.perf_counter()
+    rec = simulate(prep)
+    compute_metrics(prep, rec)
+    return time.perf_counter() - t0, timed.step_s
+
+
+def with_sinks(sc: Scenario, out: Path) -> tuple[float, float]:
+    """(seconds for a run writing rrd, mcap, parquet, metrics; figure seconds)."""
+    from formation_mj.cli import main
+
+    t0 = time.perf_counter()
+    code = main(["run", sc.source, "--out", str(out / "sinks"), "--no-figures"])
+    total = time.perf_counter() - t0
+    if code != 0:
+        raise RuntimeError(f"sinks run failed with exit code {code}")
+    from formation_mj.sinks.figures import plot_run_dir
+
+    t0 = time.perf_counter()
+    plot_run_dir(out / "sinks")
+    return total, time.perf_counter() - t0
+
+
+def fuzzy_numbers(n_inputs: int, batch: int, n_sk: int, seed: int = 0) -> dict[str, float]:
+    """Batched OAC/VAC against skfuzzy on the same random inputs."""
+    import warnings
+
+    from formation_mj.control.fuzzy import (
+        ObstacleFuzzy,
+        VehicleFuzzy,
+        build_skfuzzy_oac,
+        build_skfuzzy_vac,
+        evaluate_skfuzzy,
+        random_inputs,
+    )
+
+    oac, vac = ObstacleFuzzy(0.4), VehicleFuzzy(0.6)
+    sk_oac = build_skfuzzy_oac(oac.design, 0.4)
+    sk_vac = build_skfuzzy_vac(vac.design, 0.6)
+    rng = np.random.default_rng(seed)
+    d, a, _ = random_inputs(rng, n_inputs, 0.4, oac.design)
+    d2, a2, v2 = random_inputs(rng, n_inputs, 0.6, vac.design)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = evaluate_skfuzzy(sk_oac, d, a)
+        ref_v = evaluate_skfuzzy(sk_vac, d2, a2, v2)
+        t0 = time.perf_counter()
+        evaluate_skfuzzy(sk_oac, d[:n_sk], a[:n_sk])
+        evaluate_skfuzzy(sk_vac, d2[:n_sk], a2[:n_sk], v2[:n_sk])
+        sk_us = (time.perf_counter() - t0) / (2 * n_sk) * 1e6
+    diff = max(float(np.max(np.abs(oac.evaluate(d, a) - ref))),
+               float(np.max(np.abs(vac.evaluate(d2, a2, v2) - ref_v))))
+    db, ab = d[:batch], a[:batch]
+    d2b, a2b, v2b = d2[:batch], a2[:batch], v2[:batch]
+
+    def one() -> float:
+        t0 = time.perf_counter()
+        for _ in range(20):
+            oac.evaluate(db, ab)
+            vac.evaluate(d2b, a2b, v2b)
+        return (time.perf_counter() - t0) / (2 * 20 * batch) * 1e6
+
+    ours_us = _median(one, 5)
+    return {
+        "fuzzy_per_eval_us": ours_us,
+        "skfuzzy_per_eval_us": sk_us,
+        "fuzzy_speedup_vs_skfuzzy": sk_us / ours_us,
+        "fuzzy_max_abs_diff": diff,
+        "fuzzy_batch": batch,
+        "fuzzy_inputs": n_inputs,
+    }
+
+
+def scaling_scenario(n: int, duration: float, seed: int = 0) -> Scenario:
+    """A leader and ``n - 1`` followers in a grid formation among ``2n`` obstacles.
+
+    The formation is ``ceil(sqrt(n-1))`` slots wide (0.5 m apart) and as
+    deep as needed (0.8 m rows); the obstacles (radius 0.2-0.4 m) are drawn
+    in a corridor ahead of the start, resampled until the field is valid.
+    """
+    from formation_mj.simulation import prepare
+
+    nf = n - 1
+    width = max(1, math.ceil(math.sqrt(nf)))
+    followers = []
+    for i in range(nf):
+        row, col = divmod(i, width)
+        q = (col - (width - 1) / 2) * 0.5
+        p = 0.8 * (row + 1)
+        followers.append({"start": [-p, -q, 0.0], "p": p, "q": q})
+    length = max(12.0, 0.35 * duration)
+    half = 1.5 + 0.25 * width
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        centres = np.column_stack([rng.uniform(3.0, length - 1.0, 2 * n),
+                                   rng.uniform(-4 * half, 4 * half, 2 * n)])
+        radii = rng.uniform(0.2, 0.4, 2 * n)
+        raw = {
+            "name": f"scaling{n}", "duration": duration, "seed": seed,
+            "path": {"start": [0.0, 0.0], "goal": [length, 0.0]},
+            "leader": {"start": [0.0, 0.0, 0.0]},
+            "followers": followers,
+            "obstacles": [{"center": c.tolist(), "radius": float(r)}
+                          for c, r in zip(centres, radii, strict=True)],
+        }
+        sc = parse_scenario(raw, f"<scaling {n}>")
+        try:
+            prepare(sc)
+        except ValueError:
+            continue
+        return sc
+    raise RuntimeError(f"no valid obstacle field for N = {n}")
+
+
+def scaling(ns: tuple[int, ...], duration: float, reps: int) -> list[dict[str, Any]]:
+    out = []
+    for n in ns:
+        sc = scaling_scenario(n, duration)
+        bare = _median(lambda sc=sc: bare_seconds(sc), reps)
+        runs = [closed_loop(sc) for _ in range(reps)]
+        loop = statistics.median(r[0] for r in runs)
+        ctrl = statistics.median(r[0] - r[1] for r in runs)
+        out.append({
+            "n_robots": n, "n_obstacles": 2 * n, "sim_time_s": duration,
+            "bare_s": bare, "closed_loop_s": loop, "ratio": loop / bare,
+            "controller_us_per_step": ctrl / sc.n_steps * 1e6,
+        })
+    return out
+
+
+def peak_rss_mb(n: int, duration: float) -> float:
+    """Peak RSS [MB] of a child process running the N-robot case."""
+    code = (
+        "import resource, sys\n"
+        "from formation_mj.bench import scaling_scenario\n"
+        "from formation_mj.simulation import prepare, simulate\n"
+        f"sc = scaling_scenario({n}, {duration})\n"
+        "simulate(prepare(sc))\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    return int(res.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def run_bench(quick: bool) -> dict[str, Any]:
+    paper = load_scenario(_paper_path())
+    if quick:
+        paper = load_scenario(_paper_path(), overrides={"duration": 8.0})
+    reps = 3 if quick else 5
+    bare = _median(lambda: bare_seconds(paper), reps)
+    loops = [closed_loop(paper)[0] for _ in range(reps)]
+    loop = statistics.median(loops)
+    with tempfile.TemporaryDirectory() as tmp:
+        sinks = [with_sinks(paper, Path(tmp) / str(i)) for i in range(reps)]
+    sinks_s = statistics.median(s[0] for s in sinks)
+    figures_s = statistics.median(s[1] for s in sinks)
+    result: dict[str, Any] = {
+        "machine": {"cpus": _cpu_count(), "platform": platform.platform(),
+                    "python": platform.python_version(), "processor": platform.processor()},
+        "quick": quick,
+        "paper_sim_time_s": paper.duration,
+        "bare_physics_s": bare,
+        "closed_loop_s": loop,
+        "closed_loop_over_bare": loop / bare,
+        "with_sinks_s": sinks_s,
+        "with_sinks_over_bare": sinks_s / bare,
+        "figures_s": figures_s,
+        "real_time_factor": paper.duration / loop,
+    }
+    result.update(fuzzy_numbers(n_inputs=1000 if quick else 10_000, batch=100,
+                                n_sk=50 if quick else 300))
+    ns = (3, 10) if quick else (3, 10, 30, 100)
+    result["scaling"] = scaling(ns, duration=4.0 if quick else 20.0, reps=1 if quick else 3)
+    result["peak_rss_mb"] = peak_rss_mb(10 if quick else 100, 5.0 if quick else 60.0)
+    result["peak_rss_case"] = {"n_robots": 10 if quick else 100,
+                               "sim_time_s": 5.0 if quick else 60.0}
+    return result
+
+
+def _cpu_count() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+
+
+def print_table(r: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"formation-mj bench ({'quick' if r['quick'] else 'full'}; "
+              f"{r['machine']['cpus']} cpus)")
+    t.add_column("measure")
+    t.add_column("value", justify="right")
+    t.add_column("target", justify="right")
+    rows = [
+        ("bare_physics_s", f"{r['bare_physics_s']:.3f}", ""),
+        ("closed_loop_s", f"{r['closed_loop_s']:.3f}", ""),
+        ("closed_loop_over_bare", f"{r['closed_loop_over_bare']:.2f}", "<= 2.0"),
+        ("with_sinks_over_bare", f"{r['with_sinks_over_bare']:.2f}", "<= 3.0"),
+        ("figures_s", f"{r['figures_s']:.3f}", ""),
+        ("real_time_factor", f"{r['real_time_factor']:.1f}", ""),
+        ("fuzzy_per_eval_us", f"{r['fuzzy_per_eval_us']:.2f}", ""),
+        ("skfuzzy_per_eval_us", f"{r['skfuzzy_per_eval_us']:.0f}", ""),
+        ("fuzzy_speedup_vs_skfuzzy", f"{r['fuzzy_speedup_vs_skfuzzy']:.0f}", ">= 50"),
+        ("fuzzy_max_abs_diff", f"{r['fuzzy_max_abs_diff']:.1e}", "<= 1e-9"),
+        ("peak_rss_mb", f"{r['peak_rss_mb']:.0f}", ""),
+    ]
+    for row in rows:
+        t.add_row(*row)
+    for s in r["scaling"]:
+        t.add_row(f"scaling N={s['n_robots']}: bare / loop [s]",
+                  f"{s['bare_s']:.2f} / {s['closed_loop_s']:.2f}", "")
+        t.add_row(f"scaling N={s['n_robots']}: ratio, ctrl us/step",
+                  f"{s['ratio']:.2f}, {s['controller_us_per_step']:.0f}",
+                  "<= 2.5 at 100" if s["n_robots"] == 100 else "")
+    Console().print(t)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    result = run_bench(quick=args.quick)
+    print_table(result)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+def add_parser(sub: Any) -> None:
+    """Register ``bench`` on the CLI's subparsers."""
+    p = sub.add_parser("bench", help="measure the closed loop against bare MuJoCo stepping")
+    p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    p.add_argument("--quick", action="store_true", help="reduced version (< 30 s)")
+    p.set_defaults(func=cmd_bench)
