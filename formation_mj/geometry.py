@@ -13,6 +13,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Map angles [rad] to (-pi, pi]; angles already in range are returned unchanged."""
+    a = np.asarray(a, dtype=float)
+    inside = (a > -np.pi) & (a <= np.pi)
+    return np.where(inside, a, np.pi - np.mod(np.pi - a, 2.0 * np.pi))
+
+
 @dataclass(frozen=True)
 class FleetGeometry:
     """Geometry and wheel limits of every robot and obstacle in a scene.

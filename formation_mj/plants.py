@@ -36,7 +36,7 @@ from formation_mj.contacts import (
     GeometricOverlaps,
     classify_contacts,
 )
-from formation_mj.geometry import FleetGeometry, ObstacleIndex
+from formation_mj.geometry import FleetGeometry, ObstacleIndex, wrap_angle
 from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
 
 PLANT_KINDS = ("mujoco", "kinematic")
@@ -46,13 +46,6 @@ _WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWa
 
 class PhysicsError(RuntimeError):
     """The simulated state became non-finite or MuJoCo raised a warning."""
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Map angles [rad] to (-pi, pi]; angles already in range are returned unchanged."""
-    a = np.asarray(a, dtype=float)
-    inside = (a > -np.pi) & (a <= np.pi)
-    return np.where(inside, a, np.pi - np.mod(np.pi - a, 2.0 * np.pi))
 
 
 @runtime_checkable

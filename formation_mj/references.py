@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_mj.control.ttc import wrap
+from formation_mj.geometry import wrap_angle as wrap
 
 
 class LeaderPath:

@@ -30,8 +30,9 @@ from formation_mj.control.combined import cc_weights, combine, saturate
 from formation_mj.control.fuzzy import ObstacleFuzzy, VehicleFuzzy
 from formation_mj.control.neighbours import nearest_obstacle, nearest_robot
 from formation_mj.control.switching import FormationSwitch
-from formation_mj.control.ttc import integrate_error, scheduled_kp, ttc, wrap
+from formation_mj.control.ttc import integrate_error, scheduled_kp, ttc
 from formation_mj.geometry import FleetGeometry, ObstacleIndex
+from formation_mj.geometry import wrap_angle as wrap
 from formation_mj.planner import PlanningError, Trajectory, plan_leader_trajectory
 from formation_mj.plants import PhysicsError, Plant, make_plant
 from formation_mj.references import LeaderPath, slot_poses

@@ -6,13 +6,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from formation_mj.geometry import wrap_angle
 from formation_mj.plants import (
     KinematicPlant,
     MujocoPlant,
     PhysicsError,
     Plant,
     make_plant,
-    wrap_angle,
 )
 from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry
 

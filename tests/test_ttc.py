@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from formation_mj.control.ttc import dead_zone, integrate_error, scheduled_kp, ttc, wrap
+from formation_mj.control.ttc import dead_zone, integrate_error, scheduled_kp, ttc
+from formation_mj.geometry import wrap_angle as wrap
 from formation_mj.params import FollowerGains, LeaderGains
 
 G = LeaderGains()

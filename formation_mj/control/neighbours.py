@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_mj.control.ttc import wrap
 from formation_mj.geometry import ObstacleIndex
+from formation_mj.geometry import wrap_angle as wrap
 
 
 @dataclass(frozen=True)

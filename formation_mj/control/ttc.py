@@ -25,11 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-def wrap(angle: np.ndarray | float) -> np.ndarray:
-    """Map angles [rad] to (-π, π]."""
-    a = np.asarray(angle, dtype=float)
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+from formation_mj.geometry import wrap_angle as wrap
 
 
 @dataclass(frozen=True)
