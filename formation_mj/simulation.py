@@ -337,13 +337,14 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     except PhysicsError as exc:
         rec.failure = str(exc)
     finally:
+        # Also on an interrupt: what was recorded, contacts included, is kept.
+        rec.wall_time_s = time.perf_counter() - wall0
+        rec.final_pose = plant.poses()
+        rec.contacts = concat_samples(samples, geometric=plant.kind != "mujoco")
         for obs_ in observers:
             obs_.close(rec)
-    rec.wall_time_s = time.perf_counter() - wall0
     if progress is not None:
         progress(rec.steps, steps)
-    rec.final_pose = plant.poses()
-    rec.contacts = concat_samples(samples, geometric=plant.kind != "mujoco")
     return rec
 
 
