@@ -1,20 +1,43 @@
 """The ``formation-mj`` command line.
 
 ``formation-mj run SCENARIO [--out DIR] [--plant mujoco|kinematic]
-[--duration S] [--seed N] [--set dotted.key=value ...]`` runs a scenario
-headlessly and writes ``metrics.json`` and ``timeseries.parquet`` into DIR
-(default ``runs/<name>``).
+[--duration S] [--seed N] [--set dotted.key=value ...] [--no-rrd] [--no-mcap]
+[--no-figures]`` runs a scenario headlessly and writes ``metrics.json``,
+``timeseries.parquet``, ``run.rrd`` (Rerun), ``run.mcap`` (Foxglove) and the
+figures ``trajectory.png``, ``states.png``, ``controls.png`` into DIR
+(default ``runs/<name>``; :mod:`formation_mj.sinks`).
+
+Everything is written into a temporary sibling folder ``.DIR.*`` that
+replaces DIR at the end; ``run.mcap`` is streamed into it during the run. On
+Ctrl-C (SIGINT) or SIGTERM during the simulation the run stops at the next
+control step, the MCAP file is finished, and the partial run is written and
+moved into place as usual with ``completed: false`` in ``metrics.json``
+(exit status 128 + signal number). A SIGKILL leaves only the temporary folder
+with the MCAP chunks flushed so far (see docs/logging.md).
+
+``formation-mj view DIR [--web]`` opens ``DIR/run.rrd`` (or ``DIR/run.mcap``)
+in the Rerun viewer; ``formation-mj plot DIR`` re-draws the figures from
+``DIR/timeseries.parquet`` and ``DIR/metrics.json`` without simulating.
 
 Exit status: 0 success, 1 the run failed (physics error), 2 invalid input
 (the message names the file, the key path and the problem; nothing is
 written).
+
+``formation-mj check SCENARIO_OR_DIR ... [--plant P] [--jobs N] [--junit FILE]
+[--set KEY=VALUE ...]`` runs scenarios and evaluates their ``[expect]``
+tables (:mod:`formation_mj.check`): exit 0 all hold, 1 any fails, 2 invalid
+input.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +121,54 @@ def _summary(metrics: dict[str, Any], out_dir: Path) -> None:
     console.print(f"wrote {out_dir}/")
 
 
+class CliError(Exception):
+    """Bad input to a command other than ``run``: one line naming the file (exit 2)."""
+
+
+class _Interrupted(Exception):
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _StopOnSignal:
+    """Turn SIGINT/SIGTERM during a run into a clean stop at a control-step boundary.
+
+    A :class:`~formation_mj.simulation.StepObserver` placed after the MCAP
+    sink: while :meth:`armed`, the signal handlers only set a flag, and the
+    next ``on_step`` raises :class:`_Interrupted`, so no sink is cut in the
+    middle of a message. It also keeps the record, which ``simulate`` does
+    not return when it is interrupted.
+    """
+
+    def __init__(self) -> None:
+        self.rec: Any = None
+        self.signum: int | None = None
+
+    def on_step(self, k: int, rec: Any) -> None:
+        self.rec = rec
+        if self.signum is not None:
+            raise _Interrupted(self.signum)
+
+    def close(self, rec: Any) -> None:
+        self.rec = rec
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+
+    @contextmanager
+    def armed(self) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from formation_mj.metrics import compute_metrics
     from formation_mj.outputs import atomic_directory, write_metrics, write_timeseries
@@ -109,16 +180,72 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ScenarioError(str(out_dir), "--out", "exists and is not a folder")
     prep = prepare(sc)
     progress = _Progress(f"{sc.name} ({sc.plant})", enabled=sys.stderr.isatty())
-    try:
-        rec = simulate(prep, progress=progress)
-    finally:
-        progress.close()
-    metrics = compute_metrics(prep, rec)
+    stop = _StopOnSignal()
+    interrupted: _Interrupted | None = None
     with atomic_directory(out_dir) as tmp:
+        observers: list[Any] = []
+        if not args.no_mcap:
+            from formation_mj.sinks.mcap_log import McapSink
+
+            observers.append(McapSink(tmp / "run.mcap", prep))
+        observers.append(stop)
+        wall0 = time.perf_counter()
+        try:
+            with stop.armed():
+                rec = simulate(prep, progress=progress, observers=observers)
+        except _Interrupted as exc:
+            interrupted = exc
+            rec = stop.rec
+            rec.wall_time_s = time.perf_counter() - wall0
+            t_stop = rec.steps * sc.control.control_period
+            rec.failure = (f"interrupted by {exc} at t = {t_stop:.2f} s "
+                           f"({rec.steps} of {sc.n_steps} control steps)")
+        finally:
+            progress.close()
+        metrics = compute_metrics(prep, rec)
         write_metrics(tmp / "metrics.json", metrics)
         write_timeseries(tmp / "timeseries.parquet", rec, prep.geometry.robot_names)
+        if not args.no_rrd:
+            from formation_mj.sinks.rerun_log import write_rrd
+
+            write_rrd(tmp / "run.rrd", prep, rec, metrics)
+        if not args.no_figures:
+            from formation_mj.sinks.figures import figure_data_from_run, write_figures
+
+            write_figures(tmp, figure_data_from_run(prep.geometry.robot_names, rec, metrics))
     _summary(metrics, out_dir)
+    if interrupted is not None:
+        print(f"formation-mj: {rec.failure}; partial run written to {out_dir}/",
+              file=sys.stderr)
+        return 128 + interrupted.signum
     return EXIT_OK if metrics["completed"] else EXIT_FAILED
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    import subprocess
+
+    folder = Path(args.dir)
+    rrd, mcap = folder / "run.rrd", folder / "run.mcap"
+    target = rrd if rrd.is_file() else mcap if mcap.is_file() else None
+    if target is None:
+        raise CliError(f"{rrd}: not found (nor {mcap.name}); run without --no-rrd first")
+    cmd = [sys.executable, "-m", "rerun_cli", str(target)]
+    if args.web:
+        cmd.append("--serve-web")
+    return subprocess.call(cmd)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from formation_mj.sinks.figures import figure_data_from_dir, write_figures
+
+    folder = Path(args.dir)
+    try:
+        data = figure_data_from_dir(folder)
+    except (FileNotFoundError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    for path in write_figures(folder, data):
+        print(f"wrote {path}")
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -134,7 +261,22 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, help="random seed")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a scenario key, e.g. control.leader.kp=3 (repeatable)")
+    run.add_argument("--no-rrd", action="store_true", help="do not write run.rrd (Rerun)")
+    run.add_argument("--no-mcap", action="store_true", help="do not write run.mcap (Foxglove)")
+    run.add_argument("--no-figures", action="store_true",
+                     help="do not draw trajectory.png, states.png, controls.png")
     run.set_defaults(func=cmd_run)
+    view = sub.add_parser("view", help="open a run's run.rrd (or run.mcap) in the Rerun viewer")
+    view.add_argument("dir", help="run output folder")
+    view.add_argument("--web", action="store_true",
+                      help="serve the web viewer over HTTP instead of opening a window")
+    view.set_defaults(func=cmd_view)
+    plot = sub.add_parser("plot", help="re-draw a run's figures from timeseries.parquet")
+    plot.add_argument("dir", help="run output folder")
+    plot.set_defaults(func=cmd_plot)
+    from formation_mj.check import add_parser as add_check_parser
+
+    add_check_parser(sub)
     return parser
 
 
@@ -143,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except ScenarioError as exc:
+    except (ScenarioError, CliError) as exc:
         print(f"formation-mj: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

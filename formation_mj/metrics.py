@@ -12,7 +12,22 @@ Definitions (all per robot unless said otherwise):
 - ``saturation_fraction``: fraction of control steps on which a wheel
   command exceeded the wheel limit before clipping.
 - ``path_length_m``: driven distance.
-- ``min_robot_gap_m`` (run): smallest footprint gap between any two robots.
+- ``min_robot_gap_m`` (run, and per robot): smallest footprint gap between
+  any two robots (per robot: between it and any other), at control steps.
+- ``closest_obstacle`` / ``closest_robot``: where that smallest gap happened,
+  ``{"name", "t_s", "clearance_m"}`` / ``{"name", "t_s", "gap_m"}`` (None
+  without obstacles / other robots).
+- ``max_vac_correction_rad_s`` (followers): largest weighted correction of
+  the vehicle avoiding controller, max |k3 · K_ΔVAC · Δω'_VAC| over the run
+  [rad/s of wheel speed]: how hard the VAC had to act.
+- ``contacts`` (run): the plant's contact events (:func:`formation_mj.contacts.merge_events`):
+  MuJoCo contacts classified at every physics step on the MuJoCo plant,
+  geometric footprint overlaps after every control step on the kinematic
+  plant (``"geometric": true``).
+- ``geometric_overlaps`` (run, both plants): footprint overlaps of robots
+  with obstacles and each other, computed geometrically from the poses at
+  every control step (and the final pose) and merged the same way, marked
+  ``"geometric": true``. On the kinematic plant they equal ``contacts``.
 - ``reached_goal`` / ``goal_time_s``: the first control step at which the
   leader is within ``goal_tolerance`` of the goal and every follower within
   2·``goal_tolerance`` of its current slot.
@@ -24,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from formation_mj.contacts import ContactSamples, merge_events
 from formation_mj.simulation import Prepared, Record, contact_events
 
 
@@ -56,6 +72,123 @@ def min_robot_gap(rec: Record, footprint: np.ndarray) -> float:
     return float(d.min())
 
 
+def _poses_with_final(rec: Record, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """Times (k,) [s] and planar positions (k, n, 2) [m] at every control step + the end."""
+    xy = np.stack([rec.series["x"], rec.series["y"]], axis=-1)
+    t = rec.t
+    if rec.final_pose is not None:
+        xy = np.concatenate([xy, np.asarray(rec.final_pose)[None, :, :2]])
+        t = np.append(t, rec.steps * period)
+    return t, xy
+
+
+def bumper_height() -> float:
+    """z of the robots' bumper centre [m], read from the compiled robot model."""
+    from formation_mj.scene import compile_scene
+
+    model, data = compile_scene(["r"], np.zeros((1, 3)), np.ones(1), np.zeros((0, 2)),
+                                np.zeros(0), 0.002)
+    return float(data.geom_xpos[model.geom("r/bumper").id, 2])
+
+
+def geometric_overlap_samples(t: np.ndarray, xy: np.ndarray, footprint: np.ndarray,
+                              obstacle_centers: np.ndarray, obstacle_radii: np.ndarray,
+                              height: float) -> ContactSamples:
+    """Footprint overlaps at the given instants, vectorised over time and pairs.
+
+    The same definition as :class:`formation_mj.contacts.GeometricOverlaps`:
+    depth = sum of radii - centre distance > 0, point = middle of the overlap
+    on the line of centres at z = ``height``.
+
+    Parameters
+    ----------
+    t : (k,) times [s].
+    xy : (k, n, 2) robot centres [m].
+    footprint : (n,) footprint radii [m].
+    obstacle_centers, obstacle_radii : (m, 2), (m,) [m].
+    height : z of the reported points [m].
+    """
+    k, n = xy.shape[0], xy.shape[1]
+    m = obstacle_radii.shape[0]
+    centers = np.concatenate([xy, np.broadcast_to(obstacle_centers.reshape(1, m, 2),
+                                                  (k, m, 2))], axis=1)
+    radii = np.concatenate([footprint, obstacle_radii]).astype(float)
+    ia, ib = np.triu_indices(n, 1)
+    ra, ob = np.meshgrid(np.arange(n), np.arange(n, n + m), indexing="ij")
+    a = np.concatenate([ia, ra.ravel()]).astype(np.intp)
+    b = np.concatenate([ib, ob.ravel()]).astype(np.intp)
+    if k == 0 or a.shape[0] == 0:
+        return ContactSamples.empty(geometric=True)
+    diff = centers[:, b] - centers[:, a]
+    dist = np.hypot(diff[..., 0], diff[..., 1])
+    depth = radii[a] + radii[b] - dist
+    ti, pi = np.nonzero(depth > 0.0)
+    if ti.shape[0] == 0:
+        return ContactSamples.empty(geometric=True)
+    d = dist[ti, pi]
+    u = diff[ti, pi] / np.where(d > 0.0, d, 1.0)[:, None]
+    u[d == 0.0] = (1.0, 0.0)
+    pa, pb = a[pi], b[pi]
+    near_a = centers[ti, pa] + radii[pa, None] * u
+    near_b = centers[ti, pb] - radii[pb, None] * u
+    point = np.empty((ti.shape[0], 3))
+    point[:, :2] = 0.5 * (near_a + near_b)
+    point[:, 2] = height
+    return ContactSamples(t=t[ti], pair=np.stack([pa, pb], axis=1), depth=depth[ti, pi],
+                          point=point, geometric=True)
+
+
+def geometric_overlap_events(prep: Prepared, rec: Record) -> list[dict]:
+    """Footprint overlap events from the recorded poses, for either plant.
+
+    Poses at every control step and the final pose; merged per pair with a
+    gap of 1.5 control periods (as the kinematic plant's contacts).
+    """
+    g = prep.geometry
+    period = prep.scenario.control.control_period
+    t, xy = _poses_with_final(rec, period)
+    samples = geometric_overlap_samples(
+        t, xy, np.asarray(g.footprint_radius, dtype=float),
+        np.asarray(g.obstacle_centers, dtype=float).reshape(-1, 2),
+        np.asarray(g.obstacle_radii, dtype=float), bumper_height())
+    return merge_events(samples, g.entity_names, gap=1.5 * period)
+
+
+def _closest(prep: Prepared, rec: Record) -> tuple[list[dict | None], list[dict | None],
+                                                    np.ndarray]:
+    """Per robot: closest obstacle and closest robot over the control steps,
+    and each robot's smallest gap to another robot (n,) [m]."""
+    g = prep.geometry
+    s = rec.series
+    n = g.n_robots
+    fp = np.asarray(g.footprint_radius, dtype=float)
+    xy = np.stack([s["x"], s["y"]], axis=-1)  # (k, n, 2)
+    obst: list[dict | None] = [None] * n
+    robot: list[dict | None] = [None] * n
+    min_gap = np.full(n, np.inf)
+    if rec.steps == 0:
+        return obst, robot, min_gap
+    if g.n_obstacles:
+        c = np.asarray(g.obstacle_centers, dtype=float).reshape(-1, 2)
+        d = xy[:, :, None, :] - c[None, None]
+        gap = np.hypot(d[..., 0], d[..., 1]) - fp[None, :, None] - g.obstacle_radii
+        for i in range(n):
+            k, j = np.unravel_index(int(np.argmin(gap[:, i])), gap[:, i].shape)
+            obst[i] = {"name": g.obstacle_names[j], "t_s": _f(rec.t[k]),
+                       "clearance_m": _f(gap[k, i, j])}
+    if n > 1:
+        d = xy[:, :, None, :] - xy[:, None, :, :]
+        gap = np.hypot(d[..., 0], d[..., 1]) - fp[None, :, None] - fp[None, None, :]
+        idx = np.arange(n)
+        gap[:, idx, idx] = np.inf
+        for i in range(n):
+            k, j = np.unravel_index(int(np.argmin(gap[:, i])), gap[:, i].shape)
+            robot[i] = {"name": g.robot_names[j], "t_s": _f(rec.t[k]),
+                        "gap_m": _f(gap[k, i, j])}
+            min_gap[i] = gap[k, i, j]
+    return obst, robot, min_gap
+
+
 def goal_time(prep: Prepared, rec: Record) -> float | None:
     """First time [s] the formation is at the goal (see module docstring)."""
     sc = prep.scenario
@@ -74,6 +207,8 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
     r = rec.trimmed()
     s = r.series
     held = r.convoy <= 0.0
+    closest_obst, closest_robot, robot_gap = _closest(prep, r)
+    vac = np.abs(s["k3"] * s["dw_vac"])
     robots: dict[str, Any] = {}
     for i, name in enumerate(g.robot_names):
         err = s["tracking_error"][:, i]
@@ -85,8 +220,12 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
             "min_obstacle_clearance_m": _f(s["d_to"][:, i].min()) if r.steps else None,
             "saturation_fraction": _f(r.saturated[:, i].mean()) if r.steps else None,
             "path_length_m": _f(np.hypot(dx, dy).sum()),
+            "min_robot_gap_m": _f(robot_gap[i]),
+            "closest_obstacle": closest_obst[i],
+            "closest_robot": closest_robot[i],
         }
         if i > 0:
+            entry["max_vac_correction_rad_s"] = _f(vac[:, i].max()) if r.steps else None
             fe = np.hypot(s["x"][:, i] - s["formation_x"][:, i],
                           s["y"][:, i] - s["formation_y"][:, i])[held]
             entry["rms_formation_error_m"] = _f(np.sqrt(np.mean(fe**2))) if len(fe) else None
@@ -120,5 +259,6 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
         ],
         "goal": [_f(sc.path.goal[0]), _f(sc.path.goal[1])],
         "contacts": [_event_json(ev) for ev in contact_events(prep, r)],
+        "geometric_overlaps": [_event_json(ev) for ev in geometric_overlap_events(prep, r)],
         "mode_switches": r.mode_switches,
     }

@@ -8,6 +8,10 @@ out-of-range values raise :class:`ScenarioError`, whose message names the
 file, the key path (``followers[2].start``) and the problem, so that the CLI
 can print one line and exit with status 2.
 
+The optional ``[expect]`` table (CI expectations) is validated by
+:func:`formation_mj.expectations.parse_expect` with the same error type and
+key paths (``expect.follower1.max_penetration_m``); see docs/ci-assertions.md.
+
 Checks that need the compiled model (a start pose inside an obstacle, two
 robots overlapping at the start, no collision-free path) are done by
 :func:`formation_mj.simulation.prepare`, with the same error type.
@@ -22,6 +26,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from formation_mj.expectations import ExpectationError, Expectations, parse_expect
 from formation_mj.params import (
     PRESET_OVERRIDES,
     PRESETS,
@@ -96,6 +101,8 @@ class Scenario:
     leader_start : (x [m], y [m], phi [rad]).
     followers, obstacles : entries in file order.
     path, control, physics, switching : configuration sections.
+    expect : the optional ``[expect]`` table (:mod:`formation_mj.expectations`),
+        None when the scenario has none.
     """
 
     name: str
@@ -111,6 +118,7 @@ class Scenario:
     control: ControlConfig
     physics: PhysicsConfig
     switching: SwitchingConfig
+    expect: Expectations | None = None
 
     @property
     def robot_names(self) -> tuple[str, ...]:
@@ -273,7 +281,7 @@ _TOP = {
     "name": _name, "duration": _positive, "description": _string, "seed": _integer,
     "plant": _choice(PLANTS), "path": lambda v, k: v, "leader": lambda v, k: v,
     "followers": lambda v, k: v, "obstacles": lambda v, k: v, "control": lambda v, k: v,
-    "physics": lambda v, k: v, "switching": lambda v, k: v,
+    "physics": lambda v, k: v, "switching": lambda v, k: v, "expect": lambda v, k: v,
 }
 _PATH = {
     "start": _vec2, "goal": _vec2, "waypoints": _vector_list, "speed": _positive,
@@ -356,13 +364,20 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
     switching = SwitchingConfig(**_table(top.get("switching", {}), "switching", _SWITCHING))
 
     path = PathConfig(**path_raw)
+    expect = None
+    if "expect" in top:
+        names = ("leader", *(f.name for f in followers))
+        try:
+            expect = parse_expect(top["expect"], names, PLANTS)
+        except ExpectationError as exc:
+            raise _Bad(exc.key, exc.problem) from None
     return Scenario(
         name=top["name"], duration=duration, source=source,
         description=top.get("description", ""), seed=top.get("seed", 0),
         plant=plant if plant is not None else top.get("plant", "mujoco"),
         leader_start=leader["start"], followers=tuple(followers),
         obstacles=tuple(obstacles), path=path, control=control, physics=physics,
-        switching=switching,
+        switching=switching, expect=expect,
     )
 
 
