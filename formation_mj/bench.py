@@ -112,18 +112,30 @@ def closed_loop(sc: Scenario) -> tuple[float, float]:
 
 
 def with_sinks(sc: Scenario, out: Path) -> tuple[float, float]:
-    """(seconds for a run writing rrd, mcap, parquet, metrics; figure seconds)."""
-    from formation_mj.cli import main
+    """(seconds for the closed loop writing rrd, mcap, parquet and metrics; figure seconds).
 
+    The same work as :func:`closed_loop` plus every sink of ``formation-mj
+    run``; the figures are drawn afterwards from the written folder and
+    timed on their own.
+    """
+    from formation_mj.metrics import compute_metrics
+    from formation_mj.outputs import write_metrics, write_timeseries
+    from formation_mj.simulation import prepare, simulate
+    from formation_mj.sinks.figures import figure_data_from_dir, write_figures
+    from formation_mj.sinks.mcap_log import McapSink
+    from formation_mj.sinks.rerun_log import write_rrd
+
+    out.mkdir(parents=True, exist_ok=True)
+    prep = prepare(sc)
     t0 = time.perf_counter()
-    code = main(["run", sc.source, "--out", str(out / "sinks"), "--no-figures"])
+    rec = simulate(prep, observers=[McapSink(out / "run.mcap", prep)])
+    metrics = compute_metrics(prep, rec)
+    write_metrics(out / "metrics.json", metrics)
+    write_timeseries(out / "timeseries.parquet", rec, prep.geometry.robot_names)
+    write_rrd(out / "run.rrd", prep, rec, metrics)
     total = time.perf_counter() - t0
-    if code != 0:
-        raise RuntimeError(f"sinks run failed with exit code {code}")
-    from formation_mj.sinks.figures import plot_run_dir
-
     t0 = time.perf_counter()
-    plot_run_dir(out / "sinks")
+    write_figures(out, figure_data_from_dir(out))
     return total, time.perf_counter() - t0
 
 

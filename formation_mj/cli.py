@@ -277,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     from formation_mj.check import add_parser as add_check_parser
 
     add_check_parser(sub)
+    from formation_mj.bench import add_parser as add_bench_parser
+
+    add_bench_parser(sub)
     return parser
 
 
