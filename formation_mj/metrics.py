@@ -61,6 +61,22 @@ def _event_json(ev: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _noise_json(prep: Prepared) -> dict[str, Any]:
+    """The run's [noise] settings and the physical variation actually applied."""
+    nz = prep.scenario.noise
+    out: dict[str, Any] = {
+        "position_std_m": nz.position_std,
+        "heading_std_rad": nz.heading_std,
+        "wheel_speed_std_rad_s": nz.wheel_speed_std,
+    }
+    v = prep.variation
+    if v is not None:
+        names = prep.geometry.robot_names
+        out["wheel_friction"] = {n: _f(x) for n, x in zip(names, v.wheel_friction, strict=True)}
+        out["payload_mass_kg"] = {n: _f(x) for n, x in zip(names, v.payload_mass, strict=True)}
+    return out
+
+
 def min_robot_gap(rec: Record, footprint: np.ndarray) -> float:
     """Smallest footprint gap between any two robots over the run [m]."""
     x, y = rec.series["x"], rec.series["y"]
@@ -261,4 +277,5 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
         "contacts": [_event_json(ev) for ev in contact_events(prep, r)],
         "geometric_overlaps": [_event_json(ev) for ev in geometric_overlap_events(prep, r)],
         "mode_switches": r.mode_switches,
+        "noise": _noise_json(prep),
     }

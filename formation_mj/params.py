@@ -199,6 +199,59 @@ class SwitchingConfig:
     hold_distance: float = 0.5
 
 
+@dataclass(frozen=True)
+class RobotVariation:
+    """``[noise.<robot>]``: one robot's physical variation, overriding ``[noise]``.
+
+    Attributes
+    ----------
+    friction : wheel-floor sliding friction, or None for the run-wide value.
+    payload_mass : chassis payload [kg], or None for the run-wide value.
+    """
+
+    friction: float | None = None
+    payload_mass: float | None = None
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """``[noise]``: uncertainty, drawn from the scenario's seed (issue 6).
+
+    The paper: "due to uncertainties and measurement noise, tracking is
+    never perfect". All defaults are zero / the model's own values, so a
+    scenario without ``[noise]`` is the noise-free testbed.
+
+    Attributes
+    ----------
+    position_std : standard deviation of the measured x and y [m], white,
+        per control step and robot. The controllers (references, TTC,
+        OAC/VAC inputs) see measured poses; the record keeps the true ones.
+    heading_std : standard deviation of the measured heading [rad].
+    wheel_speed_std : standard deviation of an additive actuation error on
+        each wheel command [rad/s], per control step (before the limits).
+    friction : wheel-floor sliding friction: None (the model's 2.0), a number
+        for every robot, or (lo, hi) drawn uniformly per robot per run.
+        MuJoCo plant only.
+    payload_mass : mass added to each chassis [kg]: a number or (lo, hi)
+        drawn uniformly per robot per run. MuJoCo plant only.
+    robots : per-robot overrides of ``friction`` / ``payload_mass``.
+    """
+
+    position_std: float = 0.0
+    heading_std: float = 0.0
+    wheel_speed_std: float = 0.0
+    friction: float | tuple[float, float] | None = None
+    payload_mass: float | tuple[float, float] = 0.0
+    robots: tuple[tuple[str, RobotVariation], ...] = ()
+
+    @property
+    def physical(self) -> bool:
+        """Whether the MuJoCo model is changed at all."""
+        return (self.friction is not None or self.payload_mass != 0.0
+                or any(v.friction is not None or v.payload_mass is not None
+                       for _, v in self.robots))
+
+
 def field_names(cls: type) -> tuple[str, ...]:
     """Names of a config dataclass's fields, in declaration order."""
     return tuple(f.name for f in fields(cls))

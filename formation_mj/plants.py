@@ -37,7 +37,13 @@ from formation_mj.contacts import (
     classify_contacts,
 )
 from formation_mj.geometry import FleetGeometry, ObstacleIndex, wrap_angle
-from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
+from formation_mj.scene import (
+    FleetIndex,
+    PhysicalVariation,
+    compile_scene,
+    fleet_geometry,
+    obstacle_names,
+)
 
 PLANT_KINDS = ("mujoco", "kinematic")
 
@@ -414,6 +420,7 @@ def make_plant(
     timestep: float,
     control_period: float,
     obstacle_height: float = 0.3,
+    variation: PhysicalVariation | None = None,
 ) -> MujocoPlant | KinematicPlant:
     """Compile the scene and return the plant of the given kind.
 
@@ -429,6 +436,9 @@ def make_plant(
         As in :func:`formation_mj.scene.build_scene` (m, rad, rad/s, s).
     control_period : float
         Control period [s]; for ``"mujoco"`` a whole multiple of ``timestep``.
+    variation : PhysicalVariation, optional
+        Per-robot wheel friction and payload (MuJoCo only: the kinematic
+        plant has neither friction nor mass).
 
     Raises
     ------
@@ -445,6 +455,7 @@ def make_plant(
         obstacle_radii,
         timestep,
         obstacle_height,
+        variation if kind == "mujoco" else None,
     )
     obstacles = obstacle_names(len(np.asarray(obstacle_radii).reshape(-1)))
     geometry = fleet_geometry(model, robot_names, obstacles)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +33,10 @@ from formation_mj.params import (
     ControlConfig,
     FollowerGains,
     LeaderGains,
+    NoiseConfig,
     PathConfig,
     PhysicsConfig,
+    RobotVariation,
     SwitchingConfig,
 )
 
@@ -101,6 +103,7 @@ class Scenario:
     leader_start : (x [m], y [m], phi [rad]).
     followers, obstacles : entries in file order.
     path, control, physics, switching : configuration sections.
+    noise : the optional ``[noise]`` table (:class:`formation_mj.params.NoiseConfig`).
     expect : the optional ``[expect]`` table (:mod:`formation_mj.expectations`),
         None when the scenario has none.
     """
@@ -119,6 +122,7 @@ class Scenario:
     physics: PhysicsConfig
     switching: SwitchingConfig
     expect: Expectations | None = None
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
 
     @property
     def robot_names(self) -> tuple[str, ...]:
@@ -243,6 +247,23 @@ _vec2 = _vector(2)
 _pose = _vector(3)
 
 
+def _value_or_range(lower: float) -> Checker:
+    """A number >= lower, or [lo, hi] with lower <= lo <= hi (drawn uniformly)."""
+
+    def check(v: Any, key: str) -> float | tuple[float, float]:
+        if isinstance(v, list):
+            lo, hi = _vector(2)(v, key)
+            if lo < lower or hi < lo:
+                raise _Bad(key, f"expected [lo, hi] with {lower} <= lo <= hi, got {v!r}")
+            return (lo, hi)
+        x = _number(v, key)
+        if x < lower:
+            raise _Bad(key, f"must be >= {lower}, got {v!r}")
+        return x
+
+    return check
+
+
 def _table(raw: Any, key: str, schema: Mapping[str, Checker],
            required: Sequence[str] = ()) -> dict[str, Any]:
     """Check one TOML table against ``schema``; unknown keys are errors."""
@@ -282,6 +303,7 @@ _TOP = {
     "plant": _choice(PLANTS), "path": lambda v, k: v, "leader": lambda v, k: v,
     "followers": lambda v, k: v, "obstacles": lambda v, k: v, "control": lambda v, k: v,
     "physics": lambda v, k: v, "switching": lambda v, k: v, "expect": lambda v, k: v,
+    "noise": lambda v, k: v,
 }
 _PATH = {
     "start": _vec2, "goal": _vec2, "waypoints": _vector_list, "speed": _positive,
@@ -300,6 +322,30 @@ _SWITCHING = {
     "enabled": _boolean, "convoy_spacing": _positive, "ramp_distance": _positive,
     "margin": _nonneg, "lookahead": _nonneg, "hold_distance": _nonneg,
 }
+
+
+_NOISE_ROBOT = {"friction": _positive, "payload_mass": _nonneg}
+
+
+def _noise(raw: Any, robot_names: Sequence[str]) -> NoiseConfig:
+    """``[noise]`` with optional ``[noise.<robot>]`` sub-tables."""
+    if not isinstance(raw, dict):
+        raise _Bad("noise", f"expected a table, got {_type_name(raw)}")
+    schema: dict[str, Checker] = {
+        "position_std": _nonneg, "heading_std": _nonneg, "wheel_speed_std": _nonneg,
+        "friction": _value_or_range(1e-9), "payload_mass": _value_or_range(0.0),
+    }
+    robots: list[tuple[str, RobotVariation]] = []
+    flat = {}
+    for k, v in raw.items():
+        if isinstance(v, dict):
+            if k not in robot_names:
+                raise _Bad(f"noise.{k}", "unknown key or robot (robots: "
+                           f"{', '.join(robot_names)}; keys: {', '.join(sorted(schema))})")
+            robots.append((k, RobotVariation(**_table(v, f"noise.{k}", _NOISE_ROBOT))))
+        else:
+            flat[k] = v
+    return NoiseConfig(**_table(flat, "noise", schema), robots=tuple(robots))
 
 
 def _array_of_tables(raw: Any, key: str) -> list[dict[str, Any]]:
@@ -364,6 +410,7 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
     switching = SwitchingConfig(**_table(top.get("switching", {}), "switching", _SWITCHING))
 
     path = PathConfig(**path_raw)
+    noise = _noise(top.get("noise", {}), ("leader", *(f.name for f in followers)))
     expect = None
     if "expect" in top:
         names = ("leader", *(f.name for f in followers))
@@ -377,7 +424,7 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
         plant=plant if plant is not None else top.get("plant", "mujoco"),
         leader_start=leader["start"], followers=tuple(followers),
         obstacles=tuple(obstacles), path=path, control=control, physics=physics,
-        switching=switching, expect=expect,
+        switching=switching, expect=expect, noise=noise,
     )
 
 

@@ -31,6 +31,7 @@ named access.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,6 +129,32 @@ def _start_qpos(robot: mujoco.MjSpec, starts: np.ndarray) -> np.ndarray:
     return qpos.reshape(-1)
 
 
+@functools.cache
+def default_wheel_friction() -> float:
+    """The wheels' sliding friction as the robot MJCF declares it (read from the file)."""
+    model = mujoco.MjModel.from_xml_path(str(robot_xml()))
+    return float(model.geom_friction[model.geom("left_wheel").id, 0])
+
+
+@dataclass(frozen=True)
+class PhysicalVariation:
+    """Per-robot physical variation the MuJoCo plant applies (issue 6 ``[noise]``).
+
+    Attributes
+    ----------
+    wheel_friction : ndarray, shape (n,)
+        Sliding friction coefficient of both wheels' collision geoms
+        (the MJCF default is 2); the wheels have contact priority, so theirs
+        is the wheel-floor friction.
+    payload_mass : ndarray, shape (n,)
+        Mass added to the chassis [kg]; the chassis inertia is scaled by the
+        same factor (a payload distributed like the chassis).
+    """
+
+    wheel_friction: np.ndarray
+    payload_mass: np.ndarray
+
+
 def build_scene(
     robot_names: Sequence[str],
     starts: np.ndarray,
@@ -136,6 +163,7 @@ def build_scene(
     obstacle_radii: np.ndarray,
     timestep: float,
     obstacle_height: float = 0.3,
+    variation: PhysicalVariation | None = None,
 ) -> mujoco.MjSpec:
     """Assemble the scene as an :class:`mujoco.MjSpec` (not compiled).
 
@@ -157,6 +185,8 @@ def build_scene(
     obstacle_height : float, optional
         Height of the obstacle cylinders [m], standing on the floor; must
         exceed the bumper top (0.15 m) to be hit. Default 0.3.
+    variation : PhysicalVariation, optional
+        Per-robot wheel friction and payload; default: the model's values.
 
     Returns
     -------
@@ -184,7 +214,6 @@ def build_scene(
         spec.delete(key)
     # Attaching one child spec several times needs deep copies.
     spec.copy_during_attach = True
-    spec.option.timestep = float(timestep)
 
     robot = mujoco.MjSpec.from_file(str(robot_xml()))
     for name, limit in zip(names, wmax, strict=True):
@@ -192,7 +221,21 @@ def build_scene(
         spec.attach(robot, frame=frame, prefix=f"{name}/")
         for side in ("left", "right"):
             spec.actuator(f"{name}/{side}").ctrlrange = [-float(limit), float(limit)]
+    if variation is not None:
+        for i, name in enumerate(names):
+            for side in ("left", "right"):
+                geom = spec.geom(f"{name}/{side}_wheel")
+                friction = list(geom.friction)
+                friction[0] = float(variation.wheel_friction[i])
+                geom.friction = friction
+            base = spec.body(f"{name}/base")
+            scale = (base.mass + float(variation.payload_mass[i])) / base.mass
+            base.mass = base.mass * scale
+            base.inertia = [float(v) * scale for v in base.inertia]
 
+    # After attaching: MuJoCo logs an attach conflict when the parent's
+    # timestep already differs from the robot file's.
+    spec.option.timestep = float(timestep)
     obstacle_class = spec.find_default("obstacle")
     half_height = 0.5 * float(obstacle_height)
     for name, (cx, cy), radius in zip(obstacle_names(len(radii)), centers, radii, strict=True):
@@ -216,6 +259,7 @@ def compile_scene(
     obstacle_radii: np.ndarray,
     timestep: float,
     obstacle_height: float = 0.3,
+    variation: PhysicalVariation | None = None,
 ) -> tuple[mujoco.MjModel, mujoco.MjData]:
     """Build and compile the scene; the data is at the start poses.
 
@@ -235,6 +279,7 @@ def compile_scene(
         obstacle_radii,
         timestep,
         obstacle_height,
+        variation,
     )
     model = spec.compile()
     data = mujoco.MjData(model)

@@ -37,6 +37,7 @@ from formation_mj.planner import PlanningError, Trajectory, plan_leader_trajecto
 from formation_mj.plants import PhysicsError, Plant, make_plant
 from formation_mj.references import LeaderPath, slot_poses
 from formation_mj.scenario import Scenario, ScenarioError
+from formation_mj.scene import PhysicalVariation, default_wheel_friction
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,7 @@ class Prepared:
     scenario: Scenario
     plant: Plant
     trajectory: Trajectory
+    variation: PhysicalVariation | None = None
 
     @property
     def geometry(self) -> FleetGeometry:
@@ -74,8 +76,10 @@ def prepare(sc: Scenario) -> Prepared:
                     + [sc.control.followers.wheel_speed_max] * len(sc.followers))
     centres = np.array([o.center for o in sc.obstacles], dtype=float).reshape(-1, 2)
     radii = np.array([o.radius for o in sc.obstacles], dtype=float)
+    variation = draw_variation(sc)
     plant = make_plant(sc.plant, sc.robot_names, starts, wmax, centres, radii,
-                       sc.physics.timestep, sc.control.control_period)
+                       sc.physics.timestep, sc.control.control_period,
+                       variation=variation)
     g = plant.geometry
     fp = g.footprint_radius
     for i in range(g.n_robots):
@@ -111,7 +115,76 @@ def prepare(sc: Scenario) -> Prepared:
     except PlanningError as exc:
         key = "path.waypoints" if waypoints is not None else "path"
         raise ScenarioError(sc.source, key, str(exc)) from None
-    return Prepared(sc, plant, traj)
+    return Prepared(sc, plant, traj, variation if sc.plant == "mujoco" else None)
+
+
+def _streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Independent generators for physical variation and for sensor/actuator noise."""
+    phys, live = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(phys), np.random.default_rng(live)
+
+
+def draw_variation(sc: Scenario) -> PhysicalVariation | None:
+    """Per-robot wheel friction and payload of this run, from ``[noise]`` and the seed.
+
+    A (lo, hi) range is drawn uniformly per robot; ``[noise.<robot>]``
+    overrides win. Draws are made for every robot whatever the overrides, so
+    adding an override does not reshuffle the other robots' values.
+    """
+    nz = sc.noise
+    if not nz.physical:
+        return None
+    names = sc.robot_names
+    n = len(names)
+    rng, _ = _streams(sc.seed)
+
+    def per_robot(value: float | tuple[float, float] | None, default: float) -> np.ndarray:
+        if isinstance(value, tuple):
+            return rng.uniform(value[0], value[1], n)
+        return np.full(n, default if value is None else float(value))
+
+    friction = per_robot(nz.friction, default_wheel_friction() if nz.friction is None else 0.0)
+    payload = per_robot(nz.payload_mass, 0.0)
+    for name, over in nz.robots:
+        i = names.index(name)
+        if over.friction is not None:
+            friction[i] = over.friction
+        if over.payload_mass is not None:
+            payload[i] = over.payload_mass
+    return PhysicalVariation(friction, payload)
+
+
+class _SensorActuatorNoise:
+    """Pose measurement and wheel actuation noise of ``[noise]``, seeded."""
+
+    def __init__(self, rng: np.random.Generator, pose_std: np.ndarray,
+                 wheel_std: float) -> None:
+        self._rng = rng
+        self._pose_std = pose_std
+        self._wheel_std = wheel_std
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario, n: int) -> _SensorActuatorNoise | None:
+        nz = sc.noise
+        if nz.position_std == 0.0 and nz.heading_std == 0.0 and nz.wheel_speed_std == 0.0:
+            return None
+        _, rng = _streams(sc.seed)
+        return cls(rng, np.array([nz.position_std, nz.position_std, nz.heading_std]),
+                   nz.wheel_speed_std)
+
+    def measure(self, pose: np.ndarray) -> np.ndarray:
+        """Measured poses (n, 3): truth + white Gaussian noise, heading wrapped."""
+        if not self._pose_std.any():
+            return pose
+        out = pose + self._rng.standard_normal(pose.shape) * self._pose_std
+        out[:, 2] = wrap(out[:, 2])
+        return out
+
+    def actuate(self, cmd: np.ndarray) -> np.ndarray:
+        """Wheel commands (n, 2) with the actuation error added [rad/s]."""
+        if self._wheel_std == 0.0:
+            return cmd
+        return cmd + self._rng.standard_normal(cmd.shape) * self._wheel_std
 
 
 #: Per-robot time series recorded at every control step, shape (steps, robots).
@@ -243,6 +316,7 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     e_int = np.zeros((n, 2))
     kp = np.full(n, sc.control.leader.kp)
     prev_pose = pose.copy()
+    noise = _SensorActuatorNoise.from_scenario(sc, n)
     prev_ref = None
     samples: list[ContactSamples] = []
     wall0 = time.perf_counter()
@@ -252,12 +326,14 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             t = k * h
             pose = plant.poses()
             wheels = plant.wheel_speeds()
-            path.append(pose[0])
+            # What the controllers see: the measured pose ([noise], else the truth).
+            meas = pose if noise is None else noise.measure(pose)
+            path.append(meas[0])
             # References: leader from the plan, followers from eq. (2).
             ref_xy = np.empty((n, 2))
             ref_phi = np.empty(n)
             ref_xy[0], ref_phi[0] = lead_xy[k], lead_phi[k]
-            state = switch.update(pose[0, :2], float(pose[0, 2]), path.length,
+            state = switch.update(meas[0, :2], float(meas[0, 2]), path.length,
                                   float(lead_sigma[k]))
             if state.switched:
                 rec.mode_switches.append({"t": round(t, 9), "to": state.mode})
@@ -271,18 +347,18 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             v_ref[1:] = 0.0 if prev_ref is None else (ref_xy[1:] - prev_ref) / h
             prev_ref = ref_xy[1:].copy()
             # Perception: eqs. (6), (7).
-            vel = (pose[:, :2] - prev_pose[:, :2]) / h
-            prev_pose = pose
-            obs = nearest_obstacle(pose, fp, g.obstacle_centers, g.obstacle_radii,
+            vel = (meas[:, :2] - prev_pose[:, :2]) / h
+            prev_pose = meas
+            obs = nearest_obstacle(meas, fp, g.obstacle_centers, g.obstacle_radii,
                                    obstacle_index)
-            veh = nearest_robot(pose, vel, fp)
+            veh = nearest_robot(meas, vel, fp)
             d_tv = veh.gap.copy()
             d_tv[0] = np.inf  # the leader has no VAC (paper §4)
             if nf:
                 d_min = np.minimum(obs.gap[1:], veh.gap[1:])
                 kp[1:] = scheduled_kp(d_min, fg.kp_min, fg.kp_max, fg.d_c1, fg.d_c2)
             # TTC, eqs. (3)-(5).
-            out = ttc(pose, ref_xy, ref_phi, v_ref, e_int, kp, gains["ti"], gains["k"],
+            out = ttc(meas, ref_xy, ref_phi, v_ref, e_int, kp, gains["ti"], gains["k"],
                       gains["d0"], gains["a_v"], gains["a_phi"], h)
             # OAC, VAC: fuzzy, eqs. (6)-(7), Tables 1-2. No rule fires beyond the
             # activation distance (output 0), so only robots inside it are evaluated.
@@ -320,6 +396,13 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
                 ("d_to", obs.gap), ("d_tv", veh.gap),
             ):
                 ser[name][k] = val
+            if noise is not None:
+                # The record holds the truth; the controllers saw the measurement.
+                err = ref_xy - pose[:, :2]
+                ser["tracking_error"][k] = np.hypot(err[:, 0], err[:, 1])
+                ser["d_to"][k] = nearest_obstacle(pose, fp, g.obstacle_centers,
+                                                  g.obstacle_radii, obstacle_index).gap
+                ser["d_tv"][k] = nearest_robot(pose, vel, fp).gap
             if nf:
                 ser["formation_x"][k, 1:] = form_xy[:, 0]
                 ser["formation_y"][k, 1:] = form_xy[:, 1]
@@ -327,7 +410,8 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             rec.saturated[k] = sat
             rec.convoy[k] = state.lam
 
-            plant.step(np.stack([w_l, w_r], axis=1))
+            cmd = np.stack([w_l, w_r], axis=1)
+            plant.step(cmd if noise is None else noise.actuate(cmd))
             samples.append(plant.contact_samples())
             rec.steps = k + 1
             for obs_ in observers:
