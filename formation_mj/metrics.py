@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from formation_mj.contacts import ContactSamples, merge_events
+from formation_mj.geometry import ObstacleIndex
 from formation_mj.simulation import Prepared, Record, contact_events
 
 
@@ -77,15 +78,15 @@ def _noise_json(prep: Prepared) -> dict[str, Any]:
     return out
 
 
-def min_robot_gap(rec: Record, footprint: np.ndarray) -> float:
-    """Smallest footprint gap between any two robots over the run [m]."""
-    x, y = rec.series["x"], rec.series["y"]
-    n = x.shape[1]
-    if n < 2 or rec.steps == 0:
-        return float("inf")
-    i, j = np.triu_indices(n, 1)
-    d = np.hypot(x[:, i] - x[:, j], y[:, i] - y[:, j]) - footprint[i] - footprint[j]
-    return float(d.min())
+def _time_chunks(k: int, per_step: int, budget: int = 1 << 21) -> list[slice]:
+    """Slices of ``range(k)`` holding at most ``budget`` (step x pair) elements each.
+
+    The pairwise metrics below are exact per step; chunking over time only
+    bounds their memory (N = 100 robots with 200 obstacles have 25 k pairs
+    per step).
+    """
+    size = max(1, budget // max(per_step, 1))
+    return [slice(i, min(i + size, k)) for i in range(0, k, size)]
 
 
 def _poses_with_final(rec: Record, period: float) -> tuple[np.ndarray, np.ndarray]:
@@ -124,33 +125,62 @@ def geometric_overlap_samples(t: np.ndarray, xy: np.ndarray, footprint: np.ndarr
     obstacle_centers, obstacle_radii : (m, 2), (m,) [m].
     height : z of the reported points [m].
     """
+    from scipy.spatial import cKDTree
+
     k, n = xy.shape[0], xy.shape[1]
     m = obstacle_radii.shape[0]
-    centers = np.concatenate([xy, np.broadcast_to(obstacle_centers.reshape(1, m, 2),
-                                                  (k, m, 2))], axis=1)
-    radii = np.concatenate([footprint, obstacle_radii]).astype(float)
-    ia, ib = np.triu_indices(n, 1)
-    ra, ob = np.meshgrid(np.arange(n), np.arange(n, n + m), indexing="ij")
-    a = np.concatenate([ia, ra.ravel()]).astype(np.intp)
-    b = np.concatenate([ib, ob.ravel()]).astype(np.intp)
-    if k == 0 or a.shape[0] == 0:
+    if k == 0 or (n < 2 and m == 0):
         return ContactSamples.empty(geometric=True)
-    diff = centers[:, b] - centers[:, a]
-    dist = np.hypot(diff[..., 0], diff[..., 1])
+    radii = np.concatenate([footprint, obstacle_radii]).astype(float)
+    pts = xy.reshape(-1, 2)  # point p = step * n + robot
+    # Candidate pairs from k-d trees (anything within the largest possible
+    # sum of radii), then the exact depth below: the same numbers as checking
+    # every pair at every step, at a fraction of the cost for large scenes.
+    fmax = float(footprint.max())
+    steps, pa, pb = [], [], []
+    if m:
+        found = cKDTree(pts).sparse_distance_matrix(
+            cKDTree(obstacle_centers), fmax + float(obstacle_radii.max()),
+            output_type="ndarray")
+        steps.append(found["i"] // n)
+        pa.append(found["i"] % n)
+        pb.append(n + found["j"])
+    if n > 1:
+        # Embed time as a third axis far apart, so only same-step pairs are found.
+        sep = 10.0 * (2.0 * fmax + 1.0)
+        emb = np.column_stack([pts, np.repeat(np.arange(k) * sep, n)])
+        found = cKDTree(emb).query_pairs(2.0 * fmax, output_type="ndarray")
+        if len(found):
+            lo, hi = np.minimum(found[:, 0], found[:, 1]), np.maximum(found[:, 0], found[:, 1])
+            steps.append(lo // n)
+            pa.append(lo % n)
+            pb.append(hi % n)
+    if not steps:
+        return ContactSamples.empty(geometric=True)
+    ti = np.concatenate(steps).astype(np.intp)
+    a = np.concatenate(pa).astype(np.intp)
+    b = np.concatenate(pb).astype(np.intp)
+    # Step by step; robot pairs before robot-obstacle pairs, each in index order.
+    order = np.lexsort((b, a, b >= n, ti))
+    ti, a, b = ti[order], a[order], b[order]
+    ca = xy[ti, a]
+    cb = np.where((b < n)[:, None], xy[ti, np.minimum(b, n - 1)],
+                  obstacle_centers[np.maximum(b - n, 0)] if m else 0.0)
+    diff = cb - ca
+    dist = np.hypot(diff[:, 0], diff[:, 1])
     depth = radii[a] + radii[b] - dist
-    ti, pi = np.nonzero(depth > 0.0)
+    hit = depth > 0.0
+    ti, a, b, diff, dist, depth = ti[hit], a[hit], b[hit], diff[hit], dist[hit], depth[hit]
     if ti.shape[0] == 0:
         return ContactSamples.empty(geometric=True)
-    d = dist[ti, pi]
-    u = diff[ti, pi] / np.where(d > 0.0, d, 1.0)[:, None]
-    u[d == 0.0] = (1.0, 0.0)
-    pa, pb = a[pi], b[pi]
-    near_a = centers[ti, pa] + radii[pa, None] * u
-    near_b = centers[ti, pb] - radii[pb, None] * u
+    u = diff / np.where(dist > 0.0, dist, 1.0)[:, None]
+    u[dist == 0.0] = (1.0, 0.0)
+    near_a = ca[hit] + radii[a, None] * u
+    near_b = cb[hit] - radii[b, None] * u
     point = np.empty((ti.shape[0], 3))
     point[:, :2] = 0.5 * (near_a + near_b)
     point[:, 2] = height
-    return ContactSamples(t=t[ti], pair=np.stack([pa, pb], axis=1), depth=depth[ti, pi],
+    return ContactSamples(t=t[ti], pair=np.stack([a, b], axis=1), depth=depth,
                           point=point, geometric=True)
 
 
@@ -184,24 +214,33 @@ def _closest(prep: Prepared, rec: Record) -> tuple[list[dict | None], list[dict 
     min_gap = np.full(n, np.inf)
     if rec.steps == 0:
         return obst, robot, min_gap
+    idx = np.arange(n)
     if g.n_obstacles:
-        c = np.asarray(g.obstacle_centers, dtype=float).reshape(-1, 2)
-        d = xy[:, :, None, :] - c[None, None]
-        gap = np.hypot(d[..., 0], d[..., 1]) - fp[None, :, None] - g.obstacle_radii
+        # Nearest obstacle by gap at every (step, robot), exact (geometry.ObstacleIndex).
+        index = ObstacleIndex(g.obstacle_centers, g.obstacle_radii)
+        gap, j = index.nearest(xy.reshape(-1, 2))
+        gap = gap.reshape(-1, n) - fp[None, :]
+        j = j.reshape(-1, n)
+        kk = np.argmin(gap, axis=0)
         for i in range(n):
-            k, j = np.unravel_index(int(np.argmin(gap[:, i])), gap[:, i].shape)
-            obst[i] = {"name": g.obstacle_names[j], "t_s": _f(rec.t[k]),
-                       "clearance_m": _f(gap[k, i, j])}
+            obst[i] = {"name": g.obstacle_names[j[kk[i], i]], "t_s": _f(rec.t[kk[i]]),
+                       "clearance_m": _f(gap[kk[i], i])}
     if n > 1:
-        d = xy[:, :, None, :] - xy[:, None, :, :]
-        gap = np.hypot(d[..., 0], d[..., 1]) - fp[None, :, None] - fp[None, None, :]
-        idx = np.arange(n)
-        gap[:, idx, idx] = np.inf
+        at = np.zeros((n, 2), dtype=np.intp)  # (step, other robot)
+        for sl in _time_chunks(rec.steps, n * n):
+            d = xy[sl, :, None, :] - xy[sl, None, :, :]
+            gap = np.hypot(d[..., 0], d[..., 1]) - fp[None, :, None] - fp[None, None, :]
+            gap[:, idx, idx] = np.inf
+            flat = gap.transpose(1, 0, 2).reshape(n, -1)
+            j = np.argmin(flat, axis=1)
+            val = flat[idx, j]
+            better = val < min_gap
+            min_gap = np.where(better, val, min_gap)
+            kk, oo = np.unravel_index(j, (sl.stop - sl.start, n))
+            at[better] = np.stack([kk + sl.start, oo], axis=1)[better]
         for i in range(n):
-            k, j = np.unravel_index(int(np.argmin(gap[:, i])), gap[:, i].shape)
-            robot[i] = {"name": g.robot_names[j], "t_s": _f(rec.t[k]),
-                        "gap_m": _f(gap[k, i, j])}
-            min_gap[i] = gap[k, i, j]
+            robot[i] = {"name": g.robot_names[at[i, 1]], "t_s": _f(rec.t[at[i, 0]]),
+                        "gap_m": _f(min_gap[i])}
     return obst, robot, min_gap
 
 
@@ -264,7 +303,7 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
         "planned_path_length_m": _f(prep.trajectory.path.length),
         "planned_duration_s": _f(prep.trajectory.duration),
         "robots": robots,
-        "min_robot_gap_m": _f(min_robot_gap(r, g.footprint_radius)),
+        "min_robot_gap_m": _f(float(robot_gap.min()) if len(robot_gap) else np.inf),
         "footprint_radius_m": _f(float(g.footprint_radius[0])),
         "wheel_speed_max_rad_s": {n: _f(w) for n, w in zip(g.robot_names, g.wheel_speed_max,
                                                             strict=True)},
