@@ -27,6 +27,13 @@ written).
 [--set KEY=VALUE ...]`` runs scenarios and evaluates their ``[expect]``
 tables (:mod:`formation_mj.check`): exit 0 all hold, 1 any fails, 2 invalid
 input.
+
+``formation-mj sweep SWEEP.toml [--out DIR] [--workers N | --scheduler ADDRESS]``
+runs a grid x plants x seeds sweep on dask.distributed and writes
+``results.parquet``, ``pareto.png`` and ``summary.md`` (:mod:`formation_mj.sweep`,
+docs/sweeps.md); ``formation-mj compare SCENARIO [--out DIR]`` runs a scenario
+on both plants and writes ``compare.md`` and ``compare.png``
+(:mod:`formation_mj.compare`).
 """
 
 from __future__ import annotations
@@ -277,6 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
     from formation_mj.check import add_parser as add_check_parser
 
     add_check_parser(sub)
+    from formation_mj.compare import add_parser as add_compare_parser
+    from formation_mj.sweep import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
+    add_compare_parser(sub)
     from formation_mj.bench import add_parser as add_bench_parser
 
     add_bench_parser(sub)

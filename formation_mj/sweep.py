@@ -1,0 +1,892 @@
+"""``formation-mj sweep``: Monte Carlo and gain sweeps on Dask.
+
+``formation-mj sweep SWEEP.toml [--out DIR] [--workers N | --scheduler ADDRESS]``
+
+A sweep file names a scenario (relative to the sweep file), the plants, the
+seeds and a ``[grid]`` of dotted scenario keys whose cartesian product is run
+once per plant and seed::
+
+    scenario = "paper.toml"          # relative to the sweep file
+    plants = ["mujoco"]              # optional, default ["mujoco"]
+    seeds = 4                        # seeds 0..3 (or an explicit list [0, 7, 9])
+
+    [set]                            # optional: the same overrides for every run
+    duration = 20.0
+
+    [grid]                           # cartesian product over dotted scenario keys
+    "control.followers.k_oac" = [14.0, 21.0, 28.0]
+    "control.followers.kp_max" = [4.0, 8.0]
+
+Every key is passed through to :func:`formation_mj.scenario.parse_scenario`
+as an override, so any key the scenario accepts can be swept (``noise.*``
+included), and each run's ``seed`` overrides the scenario's ``seed``.
+
+The runs execute on dask.distributed: a ``LocalCluster`` of ``--workers``
+processes with one thread each (default: the cores this process may use), or
+the existing cluster behind ``--scheduler tcp://host:port``, unchanged (its
+workers need this package installed; the scenario text is sent with each
+task, so they need no shared file system).
+
+Outputs in DIR (default ``runs/sweep-<sweep file stem>``):
+
+* ``parts/<run key>.json`` — one file per finished run (status, error,
+  the full metrics), written atomically (temporary file, fsync, rename) as
+  each run arrives: an interrupted sweep loses no finished run, and running
+  the same command again skips every run whose part exists. The run key is a
+  hash of the scenario text, plant, seed and overrides, so an edited
+  scenario or grid value re-runs exactly the runs it changes.
+* ``results.parquet`` — one row per run of the sweep (sorted by ``run_id``),
+  rewritten atomically from the parts at the end (also after Ctrl-C).
+* ``sweep.json`` — the resolved sweep: files, plants, seeds, grid, and each
+  run's id, key and overrides.
+* ``pareto.png``, ``summary.md`` — :mod:`formation_mj.sweep_report`.
+
+Statuses: ``ok`` (completed), ``failed`` (physics error, a crash in the run,
+or a lost worker: the last is not stored as a part, so it is retried by the
+next invocation), ``invalid`` (the scenario rejected the overrides, or
+:func:`~formation_mj.simulation.prepare` did). Results do not depend on
+where or on how many workers the runs execute; the only wall-clock column
+is ``wall_time_s``.
+
+Exit status: 0 every run ok, 1 some run failed or was invalid, 2 an invalid
+sweep file or option (the message names the file and the key; nothing is
+written), 128 + signal number when interrupted (SIGINT, SIGTERM).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import itertools
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+import tomllib
+import traceback
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from formation_mj.scenario import PLANTS, ScenarioError, parse_scenario
+
+#: Bumped when the meaning of a part file changes (it is part of the run key).
+PART_FORMAT = 1
+#: Top-level keys of a sweep file.
+SWEEP_KEYS: tuple[str, ...] = ("scenario", "plants", "seeds", "set", "grid")
+#: Scenario keys a sweep sets itself (``plants``, ``seeds``), not in [set]/[grid].
+RESERVED_KEYS: tuple[str, ...] = ("seed", "plant")
+#: Leading columns of ``results.parquet`` (grid keys follow ``run_id``).
+ID_COLUMNS: tuple[str, ...] = ("run_id", "run_key", "grid_point")
+STATUS_COLUMNS: tuple[str, ...] = ("seed", "plant", "status", "error")
+#: The one wall-clock column; left out when results are compared.
+WALL_COLUMNS: tuple[str, ...] = ("wall_time_s",)
+#: Metrics not copied into a row because the row has them already.
+_DUPLICATE_METRICS = frozenset(RESERVED_KEYS)
+#: Worst-over-robots columns ``worst.<metric>`` added to every row: metric → max or min.
+WORST: Mapping[str, str] = MappingProxyType({
+    "rms_tracking_error_m": "max",
+    "max_tracking_error_m": "max",
+    "rms_formation_error_m": "max",
+    "min_obstacle_clearance_m": "min",
+    "saturation_fraction": "max",
+})
+STATUSES: tuple[str, ...] = ("ok", "failed", "invalid")
+
+
+# --------------------------------------------------------------------------
+# The sweep file.
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep.
+
+    Attributes
+    ----------
+    run_id : readable id, ``g<grid point>-<plant>-s<seed>`` zero-padded so
+        that ids sort in grid, plant, seed order.
+    key : content hash (hex) of the scenario text, plant, seed and
+        overrides; names the run's part file.
+    point : index of the grid point (cartesian product, first key slowest).
+    plant : ``"mujoco"`` or ``"kinematic"``.
+    seed : the run's ``seed``.
+    params : the grid values of the point, in grid-key order.
+    overrides : every override passed to the scenario ([set], grid, seed).
+    """
+
+    run_id: str
+    key: str
+    point: int
+    plant: str
+    seed: int
+    params: tuple[tuple[str, Any], ...]
+    overrides: tuple[tuple[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep file (build with :func:`load_sweep`).
+
+    Attributes
+    ----------
+    source : the sweep file, as given.
+    scenario_path : the scenario file (resolved against the sweep file's folder).
+    scenario_text : its TOML text (sent to the workers).
+    scenario_sha256 : hash of that text.
+    plants, seeds : as in the file (``seeds = N`` becomes ``0..N-1``).
+    fixed : the ``[set]`` overrides, in file order.
+    grid : (dotted key, values) in file order.
+    """
+
+    source: str
+    scenario_path: Path
+    scenario_text: str
+    scenario_sha256: str
+    plants: tuple[str, ...]
+    seeds: tuple[int, ...]
+    fixed: tuple[tuple[str, Any], ...]
+    grid: tuple[tuple[str, tuple[Any, ...]], ...]
+
+    @property
+    def grid_keys(self) -> tuple[str, ...]:
+        return tuple(k for k, _ in self.grid)
+
+    def points(self) -> list[tuple[tuple[str, Any], ...]]:
+        """The grid points: cartesian product in key order (first key slowest)."""
+        keys = self.grid_keys
+        return [tuple(zip(keys, values, strict=True))
+                for values in itertools.product(*(v for _, v in self.grid))]
+
+    def runs(self) -> list[RunSpec]:
+        """Every run, sorted by run id (grid point, then plant, then seed)."""
+        points = self.points()
+        wp = len(str(max(len(points) - 1, 0)))
+        ws = len(str(max(self.seeds)))
+        out = []
+        for i, params in enumerate(points):
+            for plant in self.plants:
+                for seed in self.seeds:
+                    ov = (*self.fixed, *params, ("seed", seed))
+                    out.append(RunSpec(f"g{i:0{wp}d}-{plant}-s{seed:0{ws}d}",
+                                       run_key(self.scenario_sha256, plant, ov), i, plant,
+                                       seed, params, ov))
+        return sorted(out, key=lambda r: r.run_id)
+
+    def to_json(self) -> dict[str, Any]:
+        """The resolved sweep (``sweep.json``)."""
+        return {
+            "sweep": self.source,
+            "scenario": str(self.scenario_path),
+            "scenario_sha256": self.scenario_sha256,
+            "plants": list(self.plants),
+            "seeds": list(self.seeds),
+            "set": dict(self.fixed),
+            "grid": {k: list(v) for k, v in self.grid},
+            "runs": [{"run_id": r.run_id, "run_key": r.key, "grid_point": r.point,
+                      "plant": r.plant, "seed": r.seed, "overrides": dict(r.overrides)}
+                     for r in self.runs()],
+        }
+
+
+def run_key(scenario_sha256: str, plant: str, overrides: Sequence[tuple[str, Any]]) -> str:
+    """Content hash of one run (hex, 20 characters).
+
+    Two runs with the same key compute the same thing: the same scenario
+    text on the same plant with the same overrides (seed included).
+    """
+    blob = json.dumps({"format": PART_FORMAT, "scenario": scenario_sha256, "plant": plant,
+                       "overrides": sorted(([k, v] for k, v in overrides),
+                                           key=lambda kv: kv[0])},
+                      sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def _type_name(v: Any) -> str:
+    return {bool: "boolean", int: "integer", float: "float", str: "string",
+            list: "array", dict: "table"}.get(type(v), type(v).__name__)
+
+
+def _flatten_table(raw: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """``{"a": {"b": 1}}`` → ``[("a.b", 1)]``: bare TOML dotted keys nest tables."""
+    out: list[tuple[str, Any]] = []
+    for k, v in raw.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.extend(_flatten_table(v, f"{key}."))
+        else:
+            out.append((key, v))
+    return out
+
+
+def _finite_values(v: Any) -> bool:
+    if isinstance(v, float):
+        return math.isfinite(v)
+    if isinstance(v, list):
+        return all(_finite_values(x) for x in v)
+    return True
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file.
+
+    Every check that needs no simulation is done here: the file's own keys
+    and types, the scenario file (it must be a valid scenario on every plant
+    with the ``[set]`` overrides), and every grid key (a key the scenario
+    rejects with every one of its values is an error; a key with some valid
+    values makes the others ``invalid`` runs).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the sweep file (or the scenario file), the key and the problem.
+    """
+    p = Path(path)
+    src = str(p)
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ScenarioError(src, "", f"cannot read file: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(src, "", "not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(src, "", f"TOML syntax error: {exc}") from None
+    for k in raw:
+        if k not in SWEEP_KEYS:
+            raise ScenarioError(src, k, f"unknown key (known keys: {', '.join(SWEEP_KEYS)})")
+    if "scenario" not in raw:
+        raise ScenarioError(src, "scenario", "required key is missing")
+    if not isinstance(raw["scenario"], str) or not raw["scenario"]:
+        raise ScenarioError(src, "scenario", f"expected a file name (string), got "
+                            f"{_type_name(raw['scenario'])} {raw['scenario']!r}")
+    scenario_path = Path(os.path.normpath(p.parent / raw["scenario"]))
+    try:
+        text = scenario_path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(src, "scenario", f"cannot read {scenario_path}: "
+                            f"{exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(src, "scenario", f"{scenario_path} is not a UTF-8 text "
+                            f"file") from None
+
+    plants = raw.get("plants", ["mujoco"])
+    if (not isinstance(plants, list) or not plants
+            or not all(isinstance(x, str) for x in plants)):
+        raise ScenarioError(src, "plants", f"expected a non-empty array of plant names, "
+                            f"got {_type_name(plants)} {plants!r}")
+    for x in plants:
+        if x not in PLANTS:
+            raise ScenarioError(src, "plants", f"unknown plant {x!r} (known: "
+                                f"{', '.join(PLANTS)})")
+    if len(set(plants)) != len(plants):
+        raise ScenarioError(src, "plants", f"duplicate plant in {plants!r}")
+
+    seeds_raw = raw.get("seeds", 1)
+    if isinstance(seeds_raw, int) and not isinstance(seeds_raw, bool):
+        if seeds_raw < 1:
+            raise ScenarioError(src, "seeds", f"must be >= 1 (the number of seeds), "
+                                f"got {seeds_raw}")
+        seeds = tuple(range(seeds_raw))
+    elif (isinstance(seeds_raw, list) and seeds_raw
+          and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
+                  for s in seeds_raw)):
+        if len(set(seeds_raw)) != len(seeds_raw):
+            raise ScenarioError(src, "seeds", f"duplicate seed in {seeds_raw!r}")
+        seeds = tuple(seeds_raw)
+    else:
+        raise ScenarioError(src, "seeds", f"expected a count >= 1 or a non-empty array of "
+                            f"distinct integers >= 0, got {_type_name(seeds_raw)} "
+                            f"{seeds_raw!r}")
+
+    fixed: list[tuple[str, Any]] = []
+    grid: list[tuple[str, tuple[Any, ...]]] = []
+    for table in ("set", "grid"):
+        t = raw.get(table, {})
+        if not isinstance(t, dict):
+            raise ScenarioError(src, table, f"expected a table ([{table}]), got "
+                                f"{_type_name(t)}")
+        for key, value in _flatten_table(t):
+            where = f"{table}.{key}"
+            if key in RESERVED_KEYS:
+                raise ScenarioError(src, where, f"{key!r} is set by the sweep's "
+                                    f"'{key}s' key, not in [{table}]")
+            if table == "set":
+                if not _finite_values(value):
+                    raise ScenarioError(src, where, f"must be finite, got {value!r}")
+                fixed.append((key, value))
+                continue
+            if not isinstance(value, list) or not value:
+                raise ScenarioError(src, where, f"expected a non-empty array of values, "
+                                    f"got {_type_name(value)} {value!r}")
+            if any(isinstance(v, dict) for v in value):
+                raise ScenarioError(src, where, "grid values must be values, not tables")
+            if not _finite_values(value):
+                raise ScenarioError(src, where, f"values must be finite, got {value!r}")
+            if len({json.dumps(v) for v in value}) != len(value):
+                raise ScenarioError(src, where, f"duplicate value in {value!r}")
+            if key in dict(fixed):
+                raise ScenarioError(src, where, "also in [set]")
+            grid.append((key, tuple(value)))
+
+    sweep = Sweep(src, scenario_path, text, hashlib.sha256(text.encode()).hexdigest(),
+                  tuple(plants), seeds, tuple(fixed), tuple(grid))
+    _check_against_scenario(sweep)
+    return sweep
+
+
+def _check_against_scenario(sweep: Sweep) -> None:
+    """The scenario parses with [set] on every plant; every grid key has a valid value."""
+    try:
+        raw = tomllib.loads(sweep.scenario_text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(sweep.scenario_path), "",
+                            f"TOML syntax error: {exc}") from None
+    src = str(sweep.scenario_path)
+    parse_scenario(raw, src)  # the scenario itself: its own file and key in the message
+    fixed = dict(sweep.fixed)
+    for plant in sweep.plants:
+        try:
+            parse_scenario(raw, src, plant=plant, overrides=fixed)
+        except ScenarioError as exc:
+            key = exc.key if exc.key in fixed else next(iter(fixed), "")
+            raise ScenarioError(sweep.source, f"set.{key}",
+                                f"rejected by the scenario ({exc})") from None
+    plant = sweep.plants[0]
+    for key, values in sweep.grid:
+        errors = []
+        for v in values:
+            try:
+                parse_scenario(raw, src, plant=plant, overrides={**fixed, key: v})
+            except ScenarioError as exc:
+                errors.append(exc)
+        if len(errors) == len(values):
+            raise ScenarioError(sweep.source, f"grid.{key}",
+                                f"every value is rejected by the scenario ({errors[0]})")
+
+
+# --------------------------------------------------------------------------
+# One run (on a worker).
+
+
+def run_one(scenario_text: str, source: str, plant: str,
+            overrides: Sequence[tuple[str, Any]]) -> dict[str, Any]:
+    """Run one scenario to the end on a worker; never raises for a bad run.
+
+    Parameters
+    ----------
+    scenario_text : the scenario's TOML text.
+    source : its file name, for messages.
+    plant : ``"mujoco"`` or ``"kinematic"``.
+    overrides : dotted key → value pairs (the seed among them).
+
+    Returns
+    -------
+    dict
+        ``status`` ("ok", "failed" or "invalid"), ``error`` (str or None),
+        ``metrics`` (the metrics.json dictionary, None for an invalid run):
+        plain JSON data.
+    """
+    from formation_mj.metrics import compute_metrics
+    from formation_mj.simulation import prepare, simulate
+
+    try:
+        sc = parse_scenario(tomllib.loads(scenario_text), source, plant=plant,
+                            overrides=dict(overrides))
+        prep = prepare(sc)
+    except ScenarioError as exc:
+        return {"status": "invalid", "error": str(exc), "metrics": None}
+    try:
+        rec = simulate(prep)
+        # JSON round trip: the same plain data whether from a worker or a part file.
+        metrics = json.loads(json.dumps(compute_metrics(prep, rec), allow_nan=False))
+    except Exception as exc:  # a crash is a failed run, reported with its place
+        tb = traceback.format_exc(limit=-3)
+        return {"status": "failed", "error": f"{type(exc).__name__}: {exc}\n{tb}",
+                "metrics": None}
+    if not metrics["completed"]:
+        return {"status": "failed", "error": metrics["failure"], "metrics": metrics}
+    return {"status": "ok", "error": None, "metrics": metrics}
+
+
+# --------------------------------------------------------------------------
+# Rows and the results table.
+
+
+def _is_vector(v: list[Any]) -> bool:
+    return bool(v) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+
+
+def flatten_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """Every scalar of a metrics dictionary as one flat dict.
+
+    ``robots.<name>.<key>`` becomes ``<name>.<key>``; other nested tables
+    join their keys with dots; a list of events (``contacts``,
+    ``mode_switches``, ``obstacles``...) becomes its count ``n_<key>``; a
+    list of numbers (a point such as ``goal``) is left out. ``seed`` and
+    ``plant`` are left out (the row has them). Then the worst-over-robots
+    columns ``worst.<key>`` (:data:`WORST`: the largest error and saturation,
+    the smallest clearance; None if any robot's value is None).
+    """
+    out: dict[str, Any] = {}
+
+    def walk(node: Mapping[str, Any], prefix: str) -> None:
+        for k, v in node.items():
+            key = f"{prefix}{k}"
+            if not prefix and k in _DUPLICATE_METRICS:
+                continue
+            if isinstance(v, dict):
+                walk(v, "" if (not prefix and k == "robots") else f"{key}.")
+            elif isinstance(v, list):
+                if not _is_vector(v):
+                    out[f"{prefix}n_{k}"] = len(v)
+            else:
+                out[key] = v
+
+    walk(metrics, "")
+    robots = metrics.get("robots", {})
+    for k, how in WORST.items():
+        vals = [r[k] for r in robots.values() if k in r]
+        if vals:
+            ok = all(v is not None for v in vals)
+            out[f"worst.{k}"] = (max(vals) if how == "max" else min(vals)) if ok else None
+    return out
+
+
+def make_row(run: RunSpec, outcome: Mapping[str, Any]) -> dict[str, Any]:
+    """One ``results.parquet`` row: ids, grid values, seed, plant, status, metrics."""
+    row: dict[str, Any] = {"run_id": run.run_id, "run_key": run.key, "grid_point": run.point}
+    row.update(dict(run.params))
+    row.update({"seed": run.seed, "plant": run.plant, "status": outcome["status"],
+                "error": outcome["error"]})
+    if outcome.get("metrics"):
+        for k, v in flatten_metrics(outcome["metrics"]).items():
+            row[f"metrics.{k}" if k in row else k] = v
+    return row
+
+
+def _column(values: list[Any]) -> Any:
+    import pyarrow as pa
+
+    try:
+        return pa.array(values)
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return pa.array([None if v is None else json.dumps(v) if not isinstance(v, str)
+                         else v for v in values], type=pa.string())
+
+
+def results_table(rows: Sequence[Mapping[str, Any]], grid_keys: Sequence[str] = ()) -> Any:
+    """A pyarrow Table of rows, sorted by ``run_id``.
+
+    Columns: :data:`ID_COLUMNS`, the grid keys, :data:`STATUS_COLUMNS`, then
+    the metric columns in alphabetical order (the same whatever the order in
+    which the runs finished or were read back). Missing values are nulls.
+    """
+    import pyarrow as pa
+
+    rows = sorted(rows, key=lambda r: r["run_id"])
+    fixed = (*ID_COLUMNS, *grid_keys, *STATUS_COLUMNS)
+    names: dict[str, None] = dict.fromkeys(fixed)
+    names.update(dict.fromkeys(sorted({k for r in rows for k in r} - set(fixed))))
+    # A table that is None in some runs (``closest_obstacle`` of a run stopped at
+    # step 0) would give an all-null column beside its flattened sub-columns.
+    prefixes = {n.rsplit(".", 1)[0] for n in names if "." in n}
+    keep = [n for n in names if n in fixed or n not in prefixes
+            or any(r.get(n) is not None for r in rows)]
+    return pa.table({n: _column([r.get(n) for r in rows]) for n in keep})
+
+
+def read_results(path: str | Path, drop_wall: bool = False) -> Any:
+    """Read ``results.parquet`` (optionally without :data:`WALL_COLUMNS`)."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    if drop_wall:
+        table = table.drop_columns([c for c in WALL_COLUMNS if c in table.column_names])
+    return table
+
+
+# --------------------------------------------------------------------------
+# Durable parts.
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file, fsync and rename."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def write_part(parts: Path, run: RunSpec, outcome: Mapping[str, Any]) -> None:
+    """Store a finished run durably as ``parts/<key>.json``."""
+    doc = {"format": PART_FORMAT, "run_key": run.key, "plant": run.plant, "seed": run.seed,
+           "overrides": dict(run.overrides), **outcome}
+    atomic_write(parts / f"{run.key}.json",
+                 (json.dumps(doc, sort_keys=True, allow_nan=False) + "\n").encode())
+
+
+def read_parts(parts: Path, runs: Sequence[RunSpec]) -> dict[str, dict[str, Any]]:
+    """Finished outcomes by run key for the given runs (unreadable parts are ignored)."""
+    done: dict[str, dict[str, Any]] = {}
+    for run in runs:
+        path = parts / f"{run.key}.json"
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if doc.get("format") == PART_FORMAT and doc.get("status") in STATUSES:
+            done[run.key] = {"status": doc["status"], "error": doc.get("error"),
+                             "metrics": doc.get("metrics")}
+    return done
+
+
+# --------------------------------------------------------------------------
+# Running a sweep.
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    out_dir : the output folder.
+    runs : every run of the sweep.
+    skipped : ids of runs already done before (their part existed).
+    executed : ids of runs finished by this call, in completion order.
+    counts : status → number of runs (all runs with an outcome).
+    interrupted : the signal number that stopped the sweep, else None.
+    wall_s : wall time of the call [s].
+    """
+
+    out_dir: Path
+    runs: list[RunSpec]
+    skipped: list[str] = field(default_factory=list)
+    executed: list[str] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+    interrupted: int | None = None
+    wall_s: float = 0.0
+
+    @property
+    def remaining(self) -> int:
+        return len(self.runs) - sum(self.counts.values())
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM set :attr:`signum` (in the main thread) instead of raising.
+
+    The sweep loop checks the flag between finished runs, so a signal never
+    cuts a part file or the bookkeeping in the middle.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+
+    @contextmanager
+    def armed(self) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+
+def default_workers() -> int:
+    """The number of cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+class _Bar:
+    """Rich progress bar: done / ok / failed / invalid / remaining (only on a TTY)."""
+
+    def __init__(self, total: int, done: Mapping[str, int], enabled: bool) -> None:
+        self._bar: Any = None
+        self._counts = {s: done.get(s, 0) for s in STATUSES}
+        if not enabled:
+            return
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self._bar = Progress(
+            TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("ok {task.fields[ok]} · [red]failed {task.fields[failed]}[/red] · "
+                       "[yellow]invalid {task.fields[invalid]}[/yellow] · "
+                       "remaining {task.fields[remaining]}"),
+            TimeElapsedColumn(), TimeRemainingColumn(), transient=False)
+        self._bar.start()
+        self._task = self._bar.add_task("sweep", total=total,
+                                        completed=sum(self._counts.values()),
+                                        remaining=total - sum(self._counts.values()),
+                                        **self._counts)
+        self._total = total
+
+    def add(self, status: str) -> None:
+        self._counts[status] += 1
+        if self._bar is not None:
+            n = sum(self._counts.values())
+            self._bar.update(self._task, completed=n, remaining=self._total - n,
+                             **self._counts)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+
+@contextmanager
+def _workers_ignore_sigint() -> Iterator[None]:
+    """Start worker processes with SIGINT ignored (inherited through exec).
+
+    Ctrl-C in a terminal signals the whole foreground process group; the
+    sweep process handles it (it stops and closes the cluster), so the
+    workers must not die of it mid-run with a traceback each. A Ctrl-C in
+    this short window is ignored.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+@contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A dask.distributed Client: on ``scheduler``, or on a new LocalCluster.
+
+    The LocalCluster has ``workers`` worker processes (default
+    :func:`default_workers`) with one thread each and no dashboard; it is
+    closed at the end.
+
+    Raises
+    ------
+    ScenarioError
+        The scheduler cannot be reached.
+    """
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="15s")
+        except (OSError, TimeoutError) as exc:
+            raise ScenarioError("--scheduler", "", f"cannot connect to {scheduler}: "
+                                f"{exc}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers if workers is not None else default_workers()
+    with _workers_ignore_sigint():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
+              scheduler: str | None = None, progress: bool = False,
+              report: bool = True, client: Any = None) -> SweepResult:
+    """Run every run of ``sweep`` not already in ``out_dir`` and write the outputs.
+
+    Parameters
+    ----------
+    sweep : from :func:`load_sweep`.
+    out_dir : output folder (created).
+    workers : LocalCluster size (default :func:`default_workers`).
+    scheduler : address of an existing Dask scheduler instead.
+    progress : show a progress bar (rich) on stderr.
+    report : write ``pareto.png`` and ``summary.md`` when the sweep completes.
+    client : an existing ``distributed.Client`` to use (then ``workers`` and
+        ``scheduler`` are ignored and the client is left open).
+
+    Returns
+    -------
+    SweepResult
+        What ran; :attr:`SweepResult.interrupted` is set after SIGINT/SIGTERM
+        (``results.parquet`` then holds the runs finished so far).
+    """
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(str(out), "--out", "exists and is not a folder")
+    runs = sweep.runs()
+    result = SweepResult(out, runs)
+    parts = out / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    for stale in parts.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+    atomic_write(out / "sweep.json",
+                 (json.dumps(sweep.to_json(), indent=2, allow_nan=False) + "\n").encode())
+    outcomes = read_parts(parts, runs)
+    result.skipped = [r.run_id for r in runs if r.key in outcomes]
+    todo = [r for r in runs if r.key not in outcomes]
+    counts = {s: 0 for s in STATUSES}
+    for o in outcomes.values():
+        counts[o["status"]] += 1
+    bar = _Bar(len(runs), counts, enabled=progress and bool(todo))
+    stop = _StopFlag()
+    try:
+        with stop.armed():
+            if todo and stop.signum is None and client is not None:
+                _execute(client, sweep, todo, parts, outcomes, result, bar, stop)
+            elif todo and stop.signum is None:
+                with dask_client(workers, scheduler) as own:
+                    _execute(own, sweep, todo, parts, outcomes, result, bar, stop)
+            result.interrupted = stop.signum
+    finally:
+        bar.close()
+        rows = [make_row(r, outcomes[r.key]) for r in runs if r.key in outcomes]
+        result.counts = {s: sum(1 for r in rows if r["status"] == s) for s in STATUSES}
+        _write_results(out, results_table(rows, sweep.grid_keys))
+    if report and result.interrupted is None:
+        from formation_mj.sweep_report import write_report
+
+        write_report(out, sweep, rows)
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def _execute(client: Any, sweep: Sweep, todo: Sequence[RunSpec], parts: Path,
+             outcomes: dict[str, dict[str, Any]], result: SweepResult, bar: _Bar,
+             stop: _StopFlag) -> None:
+    """Submit ``todo`` and store each outcome as it arrives, until done or stopped."""
+    from distributed import as_completed
+
+    by_key: dict[str, RunSpec] = {}
+    futures = []
+    for r in todo:
+        fut = client.submit(run_one, sweep.scenario_text, str(sweep.scenario_path), r.plant,
+                            r.overrides, key=f"formation-mj-{r.run_id}-{r.key}", pure=False)
+        by_key[fut.key] = r
+        futures.append(fut)
+    ac = as_completed(futures)
+    try:
+        while not ac.is_empty() and stop.signum is None:
+            batch = ac.next_batch(block=False)
+            if not batch:
+                time.sleep(0.05)
+                continue
+            for fut in batch:
+                if stop.signum is not None:
+                    break
+                r = by_key[fut.key]
+                try:
+                    outcome = fut.result()
+                except Exception as exc:  # a lost worker: not stored, retried next time
+                    outcome = {"status": "failed", "metrics": None,
+                               "error": f"dask: {type(exc).__name__}: {exc}"}
+                else:
+                    write_part(parts, r, outcome)
+                outcomes[r.key] = outcome
+                result.executed.append(r.run_id)
+                bar.add(outcome["status"])
+    finally:
+        client.cancel([f for f in futures if not f.done()], force=True)
+
+
+def _write_results(out: Path, table: Any) -> None:
+    import pyarrow.parquet as pq
+
+    tmp = out / f".results.parquet.{os.getpid()}.tmp"
+    pq.write_table(table, tmp, compression="zstd")
+    with open(tmp, "rb") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, out / "results.parquet")
+    _fsync_dir(out)
+
+
+# --------------------------------------------------------------------------
+# CLI.
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``formation-mj sweep``: see the module docstring."""
+    sweep = load_sweep(args.sweep)
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError("--workers", "", f"must be >= 1, got {args.workers}")
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.sweep).stem}"
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(str(out), "--out", "exists and is not a folder")
+    if args.scheduler is not None:
+        # Connect before anything is written: a wrong address is a usage error.
+        with dask_client(scheduler=args.scheduler):
+            pass
+    tty = sys.stderr.isatty()
+    res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
+                    progress=tty)
+    c = res.counts
+    where = (f"scheduler {args.scheduler}" if args.scheduler
+             else f"{args.workers or default_workers()} local worker(s)")
+    print(f"sweep {sweep.source}: {len(res.runs)} runs ({len(res.skipped)} already done, "
+          f"{len(res.executed)} run now on {where}, {res.wall_s:.1f} s): ok {c['ok']}, "
+          f"failed {c['failed']}, invalid {c['invalid']}, remaining {res.remaining}; "
+          f"wrote {out}/")
+    if res.interrupted is not None:
+        print(f"formation-mj: sweep interrupted by {signal.Signals(res.interrupted).name}; "
+              f"{out}/results.parquet has the {sum(c.values())} finished runs; run the same "
+              f"command again to resume", file=sys.stderr)
+        return 128 + res.interrupted
+    return 0 if c["ok"] == len(res.runs) else 1
+
+
+def add_parser(sub: Any) -> None:
+    """Add ``sweep`` to the CLI's subparsers."""
+    p = sub.add_parser("sweep", help="run a parameter / Monte Carlo sweep on Dask",
+                       description="Run every grid point x plant x seed of SWEEP.toml on "
+                       "dask.distributed; write results.parquet, pareto.png, summary.md. "
+                       "Re-running the same command resumes.")
+    p.add_argument("sweep", help="sweep TOML file")
+    p.add_argument("--out", help="output folder (default runs/sweep-<sweep file stem>)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int,
+                   help=f"local worker processes, 1 thread each (default: the cores, "
+                   f"{default_workers()})")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    p.set_defaults(func=cmd_sweep)
