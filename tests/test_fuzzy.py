@@ -3,7 +3,10 @@
 The numpy evaluators are held against an independent scikit-fuzzy build of
 the same controllers and against values computed by hand from the default
 :class:`FuzzyDesign` (output triangles small (0, 1/3, 2/3), medium
-(1/3, 2/3, 1), large (2/3, 1, 1); mirrored for the negative sets).
+(1/3, 2/3, 1), large (2/3, 1, 1); mirrored for the negative sets). Each
+agreement test runs both evaluation paths: the vectorised ``evaluate`` (what
+the closed loop uses, all robots at once) and the independent scalar
+reference ``evaluate_one``.
 """
 
 from __future__ import annotations
@@ -30,8 +33,10 @@ from formation_mj.control.fuzzy import (
 )
 
 PI = math.pi
-EXACT = 1e-9  # agreement with skfuzzy (measured ~3e-15)
+EXACT = 1e-9  # agreement with skfuzzy (measured ~4e-15)
 ROUNDING = 1e-12  # hand-computed values and symmetries
+PATHS = 1e-15  # scalar reference path against the vectorised one (measured ~6e-16)
+SMALL_BATCH = 10  # a batch size for the shape/broadcast checks
 D_KO_FOLLOWER, D_KO_LEADER, D_KV = 0.4, 0.6, 0.6  # paper, Section 5 [m]
 
 # Centroids of single default output sets, by hand: a triangle (a, b, c) has
@@ -70,6 +75,20 @@ def _special_bearings(design: FuzzyDesign) -> list[float]:
     return [-4.0, -PI, *design.bearing_peaks, 0.0, PI, 4.0, -PI / 3, 2.0]
 
 
+def _one_at_a_time(fz: ObstacleFuzzy | VehicleFuzzy, *inputs: np.ndarray) -> np.ndarray:
+    """evaluate_one() robot by robot (flattened): the scalar reference path."""
+    flat = [np.ravel(x) for x in inputs]
+    return np.array([fz.evaluate_one(*(x[i] for x in flat)) for i in range(flat[0].size)])
+
+
+def _assert_matches(ours: np.ndarray, ref: np.ndarray, what: str, *inputs: np.ndarray) -> None:
+    worst = int(np.argmax(np.abs(ours - ref)))
+    assert np.max(np.abs(ours - ref)) <= EXACT, (
+        f"{what}: worst at inputs {[x[worst] for x in inputs]!r}: "
+        f"numpy {ours[worst]!r} vs skfuzzy {ref[worst]!r}"
+    )
+
+
 def _special_velocities(design: FuzzyDesign) -> list[float]:
     lo, hi = design.velocity_universe
     r_lo, r_hi = design.velocity_ramp
@@ -86,13 +105,11 @@ def test_oac_matches_skfuzzy(design: FuzzyDesign, d_k: float, n_random: int) -> 
     grid_d, grid_a = np.meshgrid(_special_distances(d_k), _special_bearings(design))
     d = np.concatenate((d, grid_d.ravel()))
     a = np.concatenate((a, grid_a.ravel()))
-    ours = ObstacleFuzzy(d_k, design).evaluate(d, a)
+    oac = ObstacleFuzzy(d_k, design)
     ref = evaluate_skfuzzy(build_skfuzzy_oac(design, d_k), d, a)
-    worst = int(np.argmax(np.abs(ours - ref)))
-    assert np.max(np.abs(ours - ref)) <= EXACT, (
-        f"d_k={d_k}: worst at gap={d[worst]!r} m, bearing={a[worst]!r} rad: "
-        f"numpy {ours[worst]!r} vs skfuzzy {ref[worst]!r}"
-    )
+    assert d.size > SMALL_BATCH
+    _assert_matches(oac.evaluate(d, a), ref, f"vectorised, d_k={d_k}", d, a)
+    _assert_matches(_one_at_a_time(oac, d, a), ref, f"scalar, d_k={d_k}", d, a)
     assert np.count_nonzero(ref) > 0.7 * n_random, "most random inputs should fire a rule"
 
 
@@ -102,17 +119,17 @@ def test_vac_matches_skfuzzy(design: FuzzyDesign) -> None:
     distances = [-1.0, 0.0, 0.3, np.nextafter(D_KV, 0.0), D_KV, 2.0]
     grid = np.meshgrid(distances, _special_bearings(design), _special_velocities(design))
     d, a, v = (np.concatenate((x, g.ravel())) for x, g in zip((d, a, v), grid, strict=True))
-    ours = VehicleFuzzy(D_KV, design).evaluate(d, a, v)
+    vac = VehicleFuzzy(D_KV, design)
     ref = evaluate_skfuzzy(build_skfuzzy_vac(design, D_KV), d, a, v)
-    worst = int(np.argmax(np.abs(ours - ref)))
-    assert np.max(np.abs(ours - ref)) <= EXACT, (
-        f"worst at gap={d[worst]!r} m, bearing={a[worst]!r} rad, v={v[worst]!r} m/s: "
-        f"numpy {ours[worst]!r} vs skfuzzy {ref[worst]!r}"
-    )
+    _assert_matches(vac.evaluate(d, a, v), ref, "vectorised", d, a, v)
+    _assert_matches(_one_at_a_time(vac, d, a, v), ref, "scalar", d, a, v)
 
 
 def test_overridden_design_matches_skfuzzy() -> None:
-    """Other breakpoints and a coarse output universe: still exact vs skfuzzy."""
+    """Other breakpoints and a coarse output universe: still exact vs skfuzzy.
+
+    Here three output sets overlap (small, medium and large pos on [0.5, 0.55]),
+    and small_pos and small_neg overlap around 0."""
     design = FuzzyDesign(
         bearing_peaks=(-2.5, -1.4, -0.3, 0.2, 1.2, 2.7),
         velocity_ramp=(0.1, 0.7),
@@ -123,9 +140,64 @@ def test_overridden_design_matches_skfuzzy() -> None:
     )
     rng = np.random.default_rng(7)
     d, a, v = random_inputs(rng, 300, 0.5, design)
-    ours = VehicleFuzzy(0.5, design).evaluate(d, a, v)
+    vac = VehicleFuzzy(0.5, design)
     ref = evaluate_skfuzzy(build_skfuzzy_vac(design, 0.5), d, a, v)
-    assert np.max(np.abs(ours - ref)) <= EXACT
+    _assert_matches(vac.evaluate(d, a, v), ref, "vectorised", d, a, v)
+    _assert_matches(_one_at_a_time(vac, d, a, v), ref, "scalar", d, a, v)
+    oac = ObstacleFuzzy(0.5, design)
+    ref = evaluate_skfuzzy(build_skfuzzy_oac(design, 0.5), d, a)
+    _assert_matches(oac.evaluate(d, a), ref, "vectorised OAC", d, a)
+    _assert_matches(_one_at_a_time(oac, d, a), ref, "scalar OAC", d, a)
+
+
+@pytest.mark.parametrize(("make", "d_k"), [(ObstacleFuzzy, D_KO_FOLLOWER), (VehicleFuzzy, D_KV)])
+def test_epsilon_sliver_below_activation_distance_matches_skfuzzy(
+    design: FuzzyDesign, make: type, d_k: float
+) -> None:
+    """A few ulps below d_k the aggregated area is below machine epsilon and
+    skfuzzy returns moment / eps, not the centroid (see docs/fuzzy.md); gaps
+    1 to 60 ulps below d_k cover that sliver and its edge. Both paths follow."""
+    rng = np.random.default_rng(11)
+    d = d_k - rng.integers(1, 60, 60) * np.spacing(d_k)
+    a = rng.uniform(-PI, PI, d.size)
+    v = rng.uniform(-3.0, 3.0, d.size)
+    fz = make(d_k, design)
+    inputs = (d, a, v) if make is VehicleFuzzy else (d, a)
+    if make is VehicleFuzzy:
+        ref = evaluate_skfuzzy(build_skfuzzy_vac(design, d_k), d, a, v)
+    else:
+        ref = evaluate_skfuzzy(build_skfuzzy_oac(design, d_k), d, a)
+    assert np.max(np.abs(ref)) > 0.1, "the sliver is not trivially 0"
+    _assert_matches(fz.evaluate(*inputs), ref, "vectorised", *inputs)
+    _assert_matches(_one_at_a_time(fz, *inputs), ref, "scalar", *inputs)
+
+
+@pytest.mark.parametrize(
+    "design",
+    [
+        FuzzyDesign(),
+        FuzzyDesign(
+            bearing_peaks=(-2.5, -1.4, -0.3, 0.2, 1.2, 2.7),
+            output_small=(-0.1, 0.25, 0.55),
+            output_medium=(0.3, 0.55, 0.9),
+            output_large=(0.5, 0.85, 1.0),
+            output_points=37,
+        ),
+    ],
+)
+def test_scalar_and_vectorised_paths_agree(design: FuzzyDesign) -> None:
+    """The scalar reference path and the vectorised one give the same dw' to a
+    few ulps, also in the epsilon sliver below d_k."""
+    rng = np.random.default_rng(13)
+    d, a, v = random_inputs(rng, 2000, D_KV, design)
+    d[:100] = D_KV - rng.integers(1, 60, 100) * np.spacing(D_KV)
+    for fz, inputs in (
+        (ObstacleFuzzy(D_KV, design), (d, a)),
+        (VehicleFuzzy(D_KV, design), (d, a, v)),
+    ):
+        large = fz.evaluate(*inputs)
+        small = _one_at_a_time(fz, *inputs)
+        np.testing.assert_allclose(small, large, rtol=0, atol=PATHS)
 
 
 # -- values computed by hand ---------------------------------------------------------------
@@ -285,11 +357,27 @@ def test_batch_equals_one_at_a_time(vac: VehicleFuzzy, design: FuzzyDesign) -> N
     np.testing.assert_allclose(batch, single, rtol=0, atol=1e-15)
 
 
-def test_broadcasting_and_shapes(oac: ObstacleFuzzy) -> None:
+def test_broadcasting_and_shapes(oac: ObstacleFuzzy, vac: VehicleFuzzy) -> None:
     assert oac.evaluate(0.0, 0.3).shape == ()
     assert oac.evaluate(np.zeros((2, 3)), 0.3).shape == (2, 3)
     assert oac.evaluate(np.zeros(0), np.zeros(0)).shape == (0,)
     assert np.isnan(oac.evaluate(np.nan, 0.3))
+    # The vectorised path (more than SMALL_BATCH robots): shape, broadcasting, NaN.
+    d = np.linspace(-0.2, 0.3, 4 * SMALL_BATCH).reshape(4, SMALL_BATCH)
+    a = np.linspace(-PI, PI, SMALL_BATCH)
+    out = oac.evaluate(d, a)
+    assert out.shape == (4, SMALL_BATCH)
+    np.testing.assert_allclose(
+        out,
+        _one_at_a_time(oac, *np.broadcast_arrays(d, a)).reshape(4, SMALL_BATCH),
+        rtol=0,
+        atol=PATHS,
+    )
+    d_nan = d.copy()
+    d_nan[1, 2] = np.nan
+    for got in (oac.evaluate(d_nan, a), vac.evaluate(d_nan, a, 1.0), vac.evaluate(d, a, d_nan)):
+        assert np.isnan(got[1, 2])
+        assert np.count_nonzero(np.isnan(got)) == 1
 
 
 # -- the membership functions themselves ---------------------------------------------------

@@ -24,10 +24,11 @@ closing speed v_TV      m/s    -d/dt d_TV (VAC only), > 0 approaching
 
 Two implementations of the same controllers are provided:
 
-* :class:`ObstacleFuzzy` and :class:`VehicleFuzzy`: an exact, batched numpy
-  evaluator for all robots at once (the control loop's hot path). It
-  reproduces scikit-fuzzy's discretised centroid to rounding error
-  (target <= 1e-9; measured <= 3.4e-15 over 10 000 random inputs each).
+* :class:`ObstacleFuzzy` and :class:`VehicleFuzzy`: an exact evaluator for
+  all robots at once (the control loop's hot path), a few microseconds per
+  robot for the 1-3 robots of the paper and vectorised for large batches.
+  It reproduces scikit-fuzzy's discretised centroid to rounding error
+  (target <= 1e-9; measured <= 4.5e-15 over 10 000 random inputs each).
 * :func:`build_skfuzzy_oac` and :func:`build_skfuzzy_vac`: the same
   controllers built independently with ``skfuzzy.control``, used as the
   reference by the tests and by the benchmark
@@ -60,8 +61,10 @@ reference builders only.
 from __future__ import annotations
 
 import argparse
+import bisect
 import itertools
 import math
+import statistics
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -144,8 +147,6 @@ left -> medium_neg); it is kept as printed."""
 
 _EPS = float(np.finfo(float).eps)
 """Floor on the aggregated area in the centroid, as skfuzzy's ``centroid``."""
-_TINY = float(np.nextafter(0.0, 1.0))
-"""Smallest positive float: ``mf >= _TINY`` is skfuzzy's ``mf > 0`` test for a zero cut."""
 
 
 @dataclass(frozen=True)
@@ -363,22 +364,6 @@ class _SetArrays:
         return np.maximum(np.minimum(rise, fall), 0.0).reshape((-1, *shape))
 
 
-def _trapezoid_integrals(
-    x1: NDArray[np.float64],
-    y1: NDArray[np.float64],
-    x2: NDArray[np.float64],
-    y2: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Area and first moment about 0 of the linear segment (x1, y1)-(x2, y2).
-
-    The closed form of skfuzzy's per-segment ``centroid`` terms:
-    area = h (y1 + y2) / 2, moment = area x1 + h^2 (y1 + 2 y2) / 6, h = x2 - x1.
-    """
-    h = x2 - x1
-    area = 0.5 * h * (y1 + y2)
-    return area, area * x1 + h * h * (y1 + 2.0 * y2) / 6.0
-
-
 def _sample_like_skfuzzy(x: NDArray[np.float64], s: Trapezoid) -> NDArray[np.float64]:
     """Set s sampled on universe x with the arithmetic of skfuzzy's ``trimf``/``trapmf``.
 
@@ -415,43 +400,93 @@ def _sample_like_skfuzzy(x: NDArray[np.float64], s: Trapezoid) -> NDArray[np.flo
     return y
 
 
-@dataclass(frozen=True)
-class _SampledSets:
-    """k sets sampled on one universe, evaluated by linear interpolation.
+class _Antecedent:
+    """One antecedent's sets, fuzzified exactly as ``np.interp`` of their samples.
 
-    This is how skfuzzy fuzzifies (``interp_membership``); with every
-    breakpoint sampled it equals the analytic trapezoids up to rounding, and
-    it rounds exactly as skfuzzy does.
+    skfuzzy fuzzifies with ``interp_membership`` (``np.interp`` of each set's
+    samples, :func:`_sample_like_skfuzzy`). ``np.interp`` returns
+    ``slope[j] * (x - u[j]) + mf[j]`` on the sample segment ``j`` holding x, with
+    ``slope[j] = (mf[j+1] - mf[j]) / (u[j+1] - u[j])``, and ``mf[-1]`` at the last
+    sample. Both are tabulated here by ``r = searchsorted(u, x, "right")`` in
+    [1, M] (x clipped to the universe first), which reproduces it bit for bit.
+
+    Attributes
+    ----------
+    universe : ndarray, shape (M,)
+        Samples of the universe (read-only).
+    bounds : tuple[float, float]
+        Clipping range, the universe ends.
+    base, slope, fp : ndarray, shapes (M + 1,), (M + 1, k), (M + 1, k)
+        Per row r: left sample, slope and left value of every set (row 0 unused).
+    active : tuple of tuples, length M + 1
+        Per row r: ``(set, slope, base, fp)`` for the sets that are nonzero on
+        that segment (the others are exactly 0 there), as Python floats.
     """
 
-    universe: NDArray[np.float64]  # (M,)
-    mf: NDArray[np.float64]  # (k, M)
-    bounds: tuple[float, float]  # input clipping range = universe ends
-
-    @classmethod
-    def of(cls, universe: NDArray[np.float64], sets: Sequence[Trapezoid]) -> _SampledSets:
-        mf = np.stack([_sample_like_skfuzzy(universe, s) for s in sets])
-        universe = universe.copy()
-        universe.flags.writeable = False
-        mf.flags.writeable = False
-        return cls(universe, mf, (float(universe[0]), float(universe[-1])))
-
-    def membership(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """mu of every set at x (1-D, clipped to the universe first), shape (k, n)."""
-        lo, hi = self.bounds
-        x = np.minimum(np.maximum(x, lo), hi)
-        out = np.empty((self.mf.shape[0], x.size))
-        for k, mf_k in enumerate(self.mf):
-            out[k] = np.interp(x, self.universe, mf_k, left=0.0, right=0.0)
-        return out
+    def __init__(self, universe: NDArray[np.float64], sets: Sequence[Trapezoid]) -> None:
+        mf = np.stack([_sample_like_skfuzzy(universe, s) for s in sets])  # (k, M)
+        m = universe.size
+        base = np.empty(m + 1)
+        slope = np.zeros((m + 1, len(sets)))
+        fp = np.empty((m + 1, len(sets)))
+        base[1:m] = universe[:-1]
+        slope[1:m] = ((mf[:, 1:] - mf[:, :-1]) / (universe[1:] - universe[:-1])).T
+        fp[1:m] = mf[:, :-1].T
+        base[m], fp[m] = universe[-1], mf[:, -1]  # x at the last sample: mf[-1]
+        base[0], slope[0], fp[0] = base[1], slope[1], fp[1]  # unreachable after clipping
+        nonzero = np.zeros((m + 1, len(sets)), dtype=bool)
+        nonzero[1:m] = ((mf[:, :-1] != 0.0) | (mf[:, 1:] != 0.0)).T
+        nonzero[m] = mf[:, -1] != 0.0
+        nonzero[0] = nonzero[1]
+        self.universe = universe.copy()
+        self.bounds = (float(universe[0]), float(universe[-1]))
+        self.base, self.slope, self.fp = base, slope, fp
+        self.active = tuple(
+            tuple(
+                (int(s), float(slope[r, s]), float(base[r]), float(fp[r, s]))
+                for s in np.flatnonzero(nonzero[r])
+            )
+            for r in range(m + 1)
+        )
+        for arr in (self.universe, base, slope, fp):
+            arr.flags.writeable = False
 
 
 class _BatchedMamdani:
-    """Exact batched Mamdani inference with skfuzzy's discretised centroid.
+    """Exact Mamdani inference with skfuzzy's discretised centroid, batched over robots.
 
-    Antecedent j has sets ``_inputs[j]``; rule r fires with
-    ``min_j mu_j[_rule_sets[j][r]]`` (AND = min) and clips its output set;
-    an output set's cut is the max over its rules (aggregation = max).
+    Antecedent j has sets ``inputs[j]``; rule r fires with
+    ``min_j mu_j[rule_sets[j][r]]`` (AND = min) and clips output set
+    ``rule_output[r]``; an output set's cut is the max over its rules
+    (aggregation = max). The crisp output is skfuzzy's centroid of
+    ``max_k min(cut_k, mu_k)``: the closed-form integral of the piecewise-linear
+    interpolant through the output universe plus the points where each clipped
+    set crosses its cut (``CrispValueCalculator.find_memberships`` and
+    ``defuzzify.centroid``), with the area floored at machine epsilon.
+
+    Nothing per robot touches the whole output universe (see ``docs/fuzzy.md``):
+
+    * Grid part. By the max-min identity, ``max_k a_k = sum over subsets S of
+      (-1)^(|S|+1) min_{k in S} a_k``, so the grid integral of the aggregated set is
+      ``sum_S +-F_S(c_S)`` with ``c_S = min_{k in S} cut_k`` and
+      ``F_S(c) = sum_i w_i min(c, u_S[i])``, ``u_S = min_{k in S} mf_k`` (only the
+      subsets whose sets overlap on the grid). ``F_S`` is linear in c between
+      consecutive sample values, so it is a table indexed by the rank q of c
+      among all output sample values (one ``searchsorted``).
+    * Crossings. With the same rank q, the grid segment where set k crosses its
+      cut on its rising / falling side is a table lookup, and the crossing point
+      is skfuzzy's formula. Inserting a point p between neighbours (l, g_l) and
+      (r, g_r) adds ``(r - l) g_p - (r - p) g_l - (p - l) g_r`` (times 1/2) to
+      the area and that times ``(l + p + r) / 3`` to the moment; points sharing
+      a grid segment are inserted left to right.
+
+    ``evaluate`` is the vectorised path (about 60 numpy calls whatever the
+    batch size), used for all robots at once in the closed loop.
+    ``evaluate_one`` is an independent scalar implementation with the same
+    tables as Python floats, over the few sets that can fire (at most two
+    neighbouring sets per antecedent: 2 rules for the OAC, 2 x 2 for the
+    VAC); the tests hold the two against each other (they agree to about
+    5e-16) and both against skfuzzy.
     """
 
     def __init__(
@@ -462,148 +497,469 @@ class _BatchedMamdani:
         rule_output: Sequence[int],
     ) -> None:
         self.design = design
-        self._inputs = tuple(_SampledSets.of(universe, sets) for universe, sets in inputs)
         outputs = np.asarray(rule_output, dtype=np.intp)
         n_out = len(OUTPUT_LABELS)
         if set(outputs.tolist()) != set(range(n_out)):
             raise ValueError("every output set must conclude at least one rule")
-        # Rules sorted by output set, and where each set's group starts, so the
-        # max-aggregation is one ``np.maximum.reduceat``.
-        order = np.argsort(outputs, kind="stable")
-        self._output_starts = np.searchsorted(outputs[order], np.arange(n_out))
-        # Set index of every antecedent in every rule, rules in that order.
-        self._rule_sets = tuple(np.asarray(idx, dtype=np.intp)[order] for idx in rule_sets)
+        self._init_rules([_Antecedent(u, sets) for u, sets in inputs], rule_sets, outputs)
+        self._init_output(design)
 
-        out = _SampledSets.of(design.output_universe_array(), design.output_sets())
-        grid, mf = out.universe, out.mf  # (N,), (6, N); the grid is shared with skfuzzy
-        self._grid, self._mf_out = grid, mf
-        # Each set is unimodal: non-decreasing up to its peak, non-increasing after.
-        # The first / last sample >= a cut level is then a binary search.
-        peaks = np.argmax(mf, axis=1)
-        self._rise = tuple(mf[k, : p + 1].copy() for k, p in enumerate(peaks))
-        self._fall_reversed = tuple(mf[k, p:][::-1].copy() for k, p in enumerate(peaks))
-        for arr in (*self._rise, *self._fall_reversed):
-            if np.any(np.diff(arr) < 0.0):
-                raise ValueError("output sets must be unimodal")
-            arr.flags.writeable = False
-        # Each set only matters on its support: grid slices [lo, hi).
-        self._supports = tuple(
-            (int(np.flatnonzero(m)[0]), int(np.flatnonzero(m)[-1]) + 1) for m in mf
+    # -- precomputation -------------------------------------------------------------------
+
+    def _init_rules(
+        self,
+        antecedents: Sequence[_Antecedent],
+        rule_sets: Sequence[Sequence[int]],
+        outputs: NDArray[np.intp],
+    ) -> None:
+        n_out = len(OUTPUT_LABELS)
+        # Rules sorted by output set; each group's start for the max-aggregation.
+        order = np.argsort(outputs, kind="stable")
+        sets = [np.asarray(idx, dtype=np.intp)[order] for idx in rule_sets]
+        n_rules = order.size
+        starts = np.searchsorted(outputs[order], np.arange(n_out))
+        self._reduce_starts = None if n_rules == n_out else starts
+        # Vectorised fuzzification: one table for all antecedents, a row per
+        # (antecedent, r), columns [base, slope of each rule's set, its fp].
+        rows = []
+        offsets = []
+        for ante, idx in zip(antecedents, sets, strict=True):
+            offsets.append(sum(len(t) for t in rows))
+            rows.append(np.column_stack((ante.base, ante.slope[:, idx], ante.fp[:, idx])))
+        table = np.ascontiguousarray(np.concatenate(rows))  # row gathers need C order
+        table.flags.writeable = False
+        self._fuzzify_table = table
+        self._row_offsets = np.asarray(offsets, dtype=np.intp)[:, None]
+        self._universes = tuple(a.universe for a in antecedents)
+        lo = np.array([[a.bounds[0]] for a in antecedents])
+        hi = np.array([[a.bounds[1]] for a in antecedents])
+        lo.flags.writeable = hi.flags.writeable = False
+        self._lo, self._hi = lo, hi
+        self._n_rules = n_rules
+        # Scalar path: per antecedent its sorted universe, bounds and per row r
+        # (code, base, ((slope, fp) of each set nonzero there)); the codes of the
+        # active-set tuples are mixed-radix digits, so their sum indexes the rules
+        # that can fire, as (position in each antecedent's active tuple..., output).
+        signatures = [sorted({tuple(t[0] for t in act) for act in a.active}) for a in antecedents]
+        strides = np.cumprod([1] + [len(sig) for sig in signatures[:-1]]).tolist()
+        self._scalar_inputs = tuple(
+            (
+                tuple(a.universe.tolist()),
+                a.bounds[0],
+                a.bounds[1],
+                tuple(
+                    (
+                        sig.index(tuple(t[0] for t in act)) * stride,
+                        float(a.base[r]),
+                        tuple((sl, f) for _, sl, _, f in act),
+                    )
+                    for r, act in enumerate(a.active)
+                ),
+            )
+            for a, sig, stride in zip(antecedents, signatures, strides, strict=True)
         )
-        # The grid-only interpolant's area and moment are linear in the samples g:
-        # area = g @ w[:, 0], moment = g @ w[:, 1] (closed-form trapezoids).
-        h, x0 = np.diff(grid), grid[:-1]
-        w = np.zeros((grid.size, 2))
-        w[:-1, 0] += 0.5 * h
-        w[1:, 0] += 0.5 * h
-        w[:-1, 1] += 0.5 * h * x0 + h * h / 6.0
-        w[1:, 1] += 0.5 * h * x0 + h * h / 3.0
-        w.flags.writeable = False
-        self._weights = w
-        self._set_of_crossing = np.tile(np.arange(n_out), 2)[:, None]  # (12, 1)
+        rule_of = {tuple(int(s[r]) for s in sets): int(outputs[order][r]) for r in range(n_rules)}
+        combos: list[tuple[tuple[int, ...], ...]] = [()] * math.prod(map(len, signatures))
+        for digits in itertools.product(*(range(len(sig)) for sig in signatures)):
+            key = [sig[i] for sig, i in zip(signatures, digits, strict=True)]
+            found = []
+            for positions in itertools.product(*(range(len(active)) for active in key)):
+                chosen = tuple(act[p] for act, p in zip(key, positions, strict=True))
+                if chosen in rule_of:
+                    found.append((*positions, rule_of[chosen]))
+            combos[sum(i * st for i, st in zip(digits, strides, strict=True))] = tuple(found)
+        self._rule_combos = tuple(combos)
+        # At most this many output sets have a positive cut (2 for the OAC, 3 for
+        # the VAC of Table 2), so at most twice as many crossing points.
+        self._max_firing = max(len({c[-1] for c in found}) for found in combos)
+
+    def _init_output(self, design: FuzzyDesign) -> None:
+        grid = design.output_universe_array()  # shared with the skfuzzy reference
+        mf = np.stack([_sample_like_skfuzzy(grid, s) for s in design.output_sets()])
+        n_sets, n_pts = mf.shape
+        peaks = np.argmax(mf, axis=1)
+        for k, p in enumerate(peaks):
+            if np.any(np.diff(mf[k, : p + 1]) < 0.0) or np.any(np.diff(mf[k, p:]) > 0.0):
+                raise ValueError("output sets must be unimodal")
+        # Rank of a cut c: q = searchsorted(levels, c) over every sample value, so
+        # c in (levels[q-1], levels[q]]; q = 0 for c <= 0 (no contribution).
+        levels = np.unique(mf)
+        n_lev = levels.size
+        above = np.append(levels, np.inf)  # (L + 1,): c <= above[q]
+        # Grid weights of the closed-form trapezoids: area = g @ w_a, moment = g @ w_m.
+        h, x0, x1 = np.diff(grid), grid[:-1], grid[1:]
+        w_a = np.zeros(n_pts)
+        w_m = np.zeros(n_pts)
+        w_a[:-1] += 0.5 * h
+        w_a[1:] += 0.5 * h
+        w_m[:-1] += h * (2.0 * x0 + x1) / 6.0
+        w_m[1:] += h * (x0 + 2.0 * x1) / 6.0
+        # Subsets of overlapping sets and their F_S tables (area a + b c, moment a' + b' c).
+        subsets, tables = [], []
+        for mask in range(1, 1 << n_sets):
+            members = [k for k in range(n_sets) if mask >> k & 1]
+            u = mf[members].min(axis=0)
+            if not np.any(u > 0.0):
+                continue
+            below = u[None, :] < above[:, None]  # (L + 1, N)
+            tab = np.zeros((n_lev + 1, 4))
+            tab[1:, 0] = np.where(below, w_a * u, 0.0)[1:].sum(axis=1)
+            tab[1:, 1] = np.where(below, 0.0, w_a)[1:].sum(axis=1)
+            tab[1:, 2] = np.where(below, w_m * u, 0.0)[1:].sum(axis=1)
+            tab[1:, 3] = np.where(below, 0.0, w_m)[1:].sum(axis=1)
+            sign = 1.0 if len(members) % 2 else -1.0
+            subsets.append((mask, members, sign))
+            tables.append(sign * tab)  # the max-min identity's sign, folded in
+        # Singletons first, in set order (all sets have a positive sample).
+        subsets_sorted = sorted(range(len(subsets)), key=lambda i: len(subsets[i][1]))
+        subsets = [subsets[i] for i in subsets_sorted]
+        tables = [tables[i] for i in subsets_sorted]
+        width = max(len(m) for _, m, _ in subsets)
+        self._subset_members = np.array([m + m[-1:] * (width - len(m)) for _, m, _ in subsets])
+        # Row s (L + 1) + q: the table of subset s at rank q (a flat take for all S),
+        # scaled to twice the area and six times the moment (see _centroid_batch).
+        self._subset_table = np.concatenate(tables) * np.array([2.0, 2.0, 6.0, 6.0])
+        self._subset_offset = np.arange(len(subsets)) * (n_lev + 1)
+
+        # Crossing segments per (rank, set, side): first sample >= c on the rising
+        # side, last one on the falling side (skfuzzy's transitions of mf >= c).
+        def count_below(halves: list[NDArray[np.float64]]) -> NDArray[np.intp]:
+            return np.stack([(v[None, :] < above[:, None]).sum(axis=1) for v in halves], axis=1)
+
+        first = count_below([mf[k, : p + 1] for k, p in enumerate(peaks)])  # (L + 1, K)
+        last = n_pts - 1 - count_below([mf[k, p:] for k, p in enumerate(peaks)])
+        rise_ok = (first >= 1) & (first <= peaks[None, :])
+        fall_ok = (last >= peaks[None, :]) & (last <= n_pts - 2)
+        seg = np.stack((np.where(rise_ok, first - 1, -1), np.where(fall_ok, last, -1)), axis=2)
+        # Vectorised: row k (N - 1) + j of [x_j, mf_j, h_j, dmf_j]; a last sentinel
+        # row puts a missing crossing at the first grid point (it adds nothing).
+        dmf = mf[:, 1:] - mf[:, :-1]
+        geo = np.column_stack(
+            (
+                np.tile(x0, n_sets),
+                mf[:, :-1].ravel(),
+                np.tile(h, n_sets),
+                dmf.ravel(),
+            )
+        )
+        geo = np.vstack((geo, [grid[0], 0.0, 0.0, 1.0]))
+        ks = np.arange(n_sets)[None, :, None]
+        rows = np.where(seg >= 0, ks * (n_pts - 1) + seg, geo.shape[0] - 1)  # (L+1, K, 2)
+        # Row k (L + 1) + q, the same index as singleton k's subset table row.
+        self._crossing_geo = np.ascontiguousarray(geo[rows].transpose(1, 0, 2, 3))
+        self._crossing_geo = self._crossing_geo.reshape(n_sets * (n_lev + 1), 2, 4)
+        # Vectorised: per grid segment j = s - 1 (row s of a search on grid[:-1]) the
+        # sets nonzero on it (at most 2 in the default design; padded with a zero
+        # set): their indices, and [x_j, x_j+1, slope.., mf(x_j).., mf(x_j+1)..,
+        # mf(x_j).. (becomes mf(p))] (the other sets are 0 on the segment).
+        slope = dmf / h
+        nonzero = (mf[:, :-1] > 0.0) | (mf[:, 1:] > 0.0)  # (K, N - 1)
+        width = max(1, int(nonzero.sum(axis=0).max()))
+        seg_sets = np.zeros((n_pts - 1, width), dtype=np.intp)
+        seg_tab = np.zeros((n_pts - 1, 2 + 4 * width))
+        seg_tab[:, 0], seg_tab[:, 1] = x0, x1
+        for j in range(n_pts - 1):
+            for i, k in enumerate(np.flatnonzero(nonzero[:, j])):
+                seg_sets[j, i] = k
+                seg_tab[j, 2 + i] = slope[k, j]
+                seg_tab[j, 2 + width + i] = seg_tab[j, 2 + 3 * width + i] = mf[k, j]
+                seg_tab[j, 2 + 2 * width + i] = mf[k, j + 1]
+        self._segment_sets = np.vstack((seg_sets[:1], seg_sets))
+        self._segment_table = np.ascontiguousarray(np.vstack((seg_tab[:1], seg_tab)))
+        self._segment_width = width
+        self._grid_head = grid[:-1].copy()
+        self._levels = levels
+        for arr in (
+            self._subset_members,
+            self._subset_table,
+            self._crossing_geo,
+            self._segment_sets,
+            self._segment_table,
+            self._grid_head,
+            self._subset_offset,
+            self._levels,
+        ):
+            arr.flags.writeable = False
+        # Scalar path: the same tables as Python objects.
+        self._n_pts = n_pts
+        self._seg_sets = tuple(tuple(np.flatnonzero(col).tolist()) for col in nonzero.T)
+        self._levels_list = tuple(levels.tolist())
+        self._grid_list = tuple(grid.tolist())
+        self._mf_list = tuple(tuple(row.tolist()) for row in mf)
+        self._slope_list = tuple(tuple(row.tolist()) for row in slope)
+        tab_lists = [tuple(map(tuple, t.tolist())) for t in tables]
+        self._subsets_of_mask = tuple(
+            tuple(
+                (members[0], tuple(members[1:]), tab_lists[i])
+                for i, (sub, members, _) in enumerate(subsets)
+                if sub & mask == sub
+            )
+            for mask in range(1 << n_sets)
+        )
+        seg_mask = (nonzero * (1 << np.arange(n_sets))[:, None]).sum(axis=0).tolist()
+        infos: list[list[Any]] = []
+        for k in range(n_sets):
+            per_side = []
+            for side in range(2):
+                cache: dict[int, tuple[Any, ...]] = {}
+                per_q: list[Any] = []
+                for q in range(n_lev + 1):
+                    j = int(seg[q, k, side])
+                    if j < 0:
+                        per_q.append(None)
+                        continue
+                    if j not in cache:
+                        cache[j] = (
+                            j,
+                            float(grid[j]),
+                            float(grid[j + 1]),
+                            float(mf[k, j]),
+                            float(mf[k, j + 1]),
+                            float(h[j]),
+                            float(dmf[k, j]),
+                            float(slope[k, j]),
+                            int(seg_mask[j]),
+                        )
+                    per_q.append(cache[j])
+                per_side.append(per_q)
+            infos.append(per_side)
+        self._crossing_info = tuple((tuple(r), tuple(f)) for r, f in infos)
+
+    # -- inference ------------------------------------------------------------------------
 
     def _infer(self, *values: ArrayLike) -> NDArray[np.float64]:
-        arrays = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in values))
+        arrays = [np.asarray(v, dtype=float) for v in values]
         shape = arrays[0].shape
-        # Firing strength of every rule, (R, n): min over antecedents (AND = min).
-        fire: NDArray[np.float64] | None = None
-        for x, sets, idx in zip(arrays, self._inputs, self._rule_sets, strict=True):
-            mu = sets.membership(x.ravel())[idx]
-            fire = mu if fire is None else np.minimum(fire, mu)
-        assert fire is not None
-        # Cut level of every output set, (6, n): max over its rules.
-        cut = np.maximum.reduceat(fire, self._output_starts, axis=0)
-        return self._centroid(cut).reshape(shape)
+        for arr in arrays:
+            if arr.shape != shape:
+                arrays = np.broadcast_arrays(*arrays)
+                shape = arrays[0].shape
+                break
+        n = arrays[0].size
+        x = np.array(arrays).reshape(len(arrays), n)
+        return self._infer_batch(x).reshape(shape)
 
-    def _crossings(self, cut: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Where each clipped output set crosses its cut, as skfuzzy finds them.
+    def _infer_batch(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Vectorised inference for x of shape (J, n) (a fresh array, clipped in place)."""
+        np.maximum(x, self._lo, out=x)
+        np.minimum(x, self._hi, out=x)
+        n = x.shape[1]
+        rows = np.empty(x.shape, dtype=np.intp)
+        for j, universe in enumerate(self._universes):
+            rows[j] = universe.searchsorted(x[j], side="right")
+        rows += self._row_offsets
+        tab = self._fuzzify_table.take(rows, axis=0)  # (J, n, 2R + 1)
+        n_rules = self._n_rules
+        mu = tab[..., 1 : n_rules + 1] * (x - tab[..., 0])[..., None]
+        mu += tab[..., n_rules + 1 :]
+        fire = mu.min(axis=0)  # (n, R): AND = min
+        if self._reduce_starts is None:
+            cut = fire  # one rule per output set, in output order
+        else:
+            cut = np.maximum.reduceat(fire, self._reduce_starts, axis=1)  # aggregation = max
+        return self._centroid_batch(cut, n)
 
-        skfuzzy's ``_interp_universe_fast``: on every grid segment [i, i + 1]
-        where ``mf >= y`` (``mf > 0`` when y == 0) changes, the point
-        ``x[i] + (y - mf[i]) (x[i+1] - x[i]) / (mf[i+1] - mf[i])``. A unimodal
-        set has at most a rising and a falling one; a missing one (shoulder at
-        a universe end) is replaced by the grid's first point, which changes
-        nothing. Returns shape (12, n): rising crossings, then falling ones.
-        """
-        grid, mf = self._grid, self._mf_out
-        n_pts = grid.size
-        level = np.where(cut > 0.0, cut, _TINY)  # y == 0: skfuzzy looks for mf > 0
-        first = np.empty(cut.shape, dtype=np.intp)  # first sample >= level
-        last = np.empty(cut.shape, dtype=np.intp)  # last sample >= level
-        for k in range(cut.shape[0]):
-            first[k] = np.searchsorted(self._rise[k], level[k], side="left")
-            last[k] = n_pts - 1 - np.searchsorted(self._fall_reversed[k], level[k], side="left")
-        idx = np.concatenate((first - 1, last))  # left end of the changing segment
-        exists = (idx >= 0) & (idx <= n_pts - 2)
-        idx = np.where(exists, idx, 0)
-        k = self._set_of_crossing
-        x0, x1 = grid[idx], grid[idx + 1]
-        m0, m1 = mf[k, idx], mf[k, idx + 1]
-        y = np.concatenate((cut, cut))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xc = x0 + (y - m0) * (x1 - x0) / (m1 - m0)
-        return np.where(exists, xc, grid[0])
+    def _centroid_batch(self, cut: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+        """skfuzzy's centroid for cuts of shape (n, 6); see the class docstring."""
+        n_sets = cut.shape[1]
+        members = self._subset_members
+        n_sub = members.shape[0]
+        n_pts = min(2 * self._max_firing, 2 * n_sets)
+        # Every term of 2 x area and 6 x moment, summed once at the end.
+        terms = np.empty((n, n_sub + n_pts, 2))
+        # Grid part: sum of +-F_S(c_S) over the overlapping subsets S.
+        c_sub = cut.take(members[:, 0], axis=1)  # (n, nS)
+        for i in range(1, members.shape[1]):
+            np.minimum(c_sub, cut.take(members[:, i], axis=1), out=c_sub)
+        q = self._levels.searchsorted(c_sub)
+        q += self._subset_offset  # singletons first: q[:, k] also indexes set k's rows
+        coef = self._subset_table.take(q, axis=0)  # (n, nS, 4), signs folded in
+        grid_terms = terms[:, :n_sub]
+        np.multiply(coef[..., 1::2], c_sub[..., None], out=grid_terms)
+        grid_terms += coef[..., 0::2]
+        # Crossing points, sorted per robot. A set with no crossing (cut <= 0, or
+        # a shoulder) has its point at the first grid point, where it adds
+        # nothing, so the real points are the last 2 * _max_firing.
+        geo = self._crossing_geo.take(q[:, :n_sets], axis=0)  # (n, K, 2, 4)
+        p = (cut[..., None] - geo[..., 1]) * geo[..., 2]
+        p /= geo[..., 3]
+        p += geo[..., 0]  # skfuzzy's _interp_universe_fast
+        p = p.reshape(n, 2 * n_sets)
+        p.sort(axis=1)
+        p = p[:, -n_pts:]
+        # The aggregated set at each point's grid segment ends and at the point.
+        s = self._grid_head.searchsorted(p, side="right")
+        seg = self._segment_table.take(s, axis=0)  # (n, m, 2 + 4w)
+        w = self._segment_width
+        which = self._segment_sets.take(s, axis=0)
+        which += np.arange(0, n * n_sets, n_sets).reshape(n, 1, 1)
+        c_at = cut.take(which)  # (n, m, w): cuts of the sets nonzero there
+        x_l, x_r = seg[..., 0], seg[..., 1]
+        mf_p = seg[..., 2 + 3 * w :]
+        mf_p += seg[..., 2 : 2 + w] * (p - x_l)[..., None]  # np.interp at p
+        vals = np.minimum(seg[..., 2 + w :].reshape(*p.shape, 3, w), c_at[..., None, :])
+        g = vals[..., 0]
+        for i in range(1, w):
+            g = np.maximum(g, vals[..., i])
+        g = np.maximum(g, 0.0)  # (n, m, 3): at x_j, x_j+1, p
+        g_l, g_r, g_p = g[..., 0], g[..., 1], g[..., 2]
+        # Left neighbour: the previous point if it shares the grid segment.
+        same = x_l[:, 1:] == x_l[:, :-1]
+        np.copyto(x_l[:, 1:], p[:, :-1], where=same)
+        np.copyto(g_l[:, 1:], g_p[:, :-1], where=same)
+        # Inserting p: 2 x area += (p - l)(g_p - g_r) + (r - p)(g_p - g_l), and
+        # 6 x moment += that times (l + p + r).
+        d = terms[:, n_sub:, 0]
+        np.multiply(p - x_l, g_p - g_r, out=d)
+        d += (x_r - p) * (g_p - g_l)
+        x_r += p
+        x_r += x_l
+        np.multiply(d, x_r, out=terms[:, n_sub:, 1])
+        total = terms.sum(axis=1)
+        return total[:, 1] / np.maximum(3.0 * total[:, 0], 6.0 * _EPS)
 
-    def _centroid(self, cut: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Centroid of max_k min(cut_k, mu_k), discretised exactly as skfuzzy does.
+    def evaluate_one(self, *x: float) -> float:
+        """One robot's dw' by the scalar reference path (inputs as for ``evaluate``)."""
+        return self._infer_one(*(float(v) for v in x))
 
-        skfuzzy (``CrispValueCalculator.find_memberships`` and
-        ``defuzzify.centroid``) samples the aggregated set on the output
-        universe united with the points where each clipped set crosses its
-        cut level, integrates the piecewise-linear interpolant through them,
-        and floors the area at machine epsilon. Here the grid part is a fixed
-        linear form, and each grid segment that holds crossing points is
-        re-integrated through them (no per-robot sort of the whole universe).
+    def _infer_one(self, *x: float) -> float:
+        """Scalar inference for one robot (Python floats, the same tables)."""
+        mus = []
+        key = 0
+        for xj, (universe, lo, hi, rows) in zip(x, self._scalar_inputs, strict=True):
+            if not lo <= xj <= hi:
+                if xj != xj:  # NaN in, NaN out
+                    return math.nan
+                xj = lo if xj < lo else hi
+            code, base, coefs = rows[bisect.bisect_right(universe, xj)]
+            key += code
+            t = xj - base  # np.interp: slope * (x - base) + fp
+            if len(coefs) == 2:
+                (s0, f0), (s1, f1) = coefs
+                mus.append((s0 * t + f0, s1 * t + f1))
+            else:
+                mus.append(tuple(sl * t + f for sl, f in coefs))
+        cuts: dict[int, float] = {}
+        if len(mus) == 2:
+            m0, m1 = mus
+            for p0, p1, o in self._rule_combos[key]:
+                f = m0[p0]
+                v = m1[p1]
+                if v < f:
+                    f = v
+                if f > cuts.get(o, 0.0):
+                    cuts[o] = f
+        elif len(mus) == 3:
+            m0, m1, m2 = mus
+            for p0, p1, p2, o in self._rule_combos[key]:
+                f = m0[p0]
+                v = m1[p1]
+                if v < f:
+                    f = v
+                v = m2[p2]
+                if v < f:
+                    f = v
+                if f > cuts.get(o, 0.0):
+                    cuts[o] = f
+        else:  # pragma: no cover - both controllers have 2 or 3 antecedents
+            for combo in self._rule_combos[key]:
+                f = min(m[p] for m, p in zip(mus, combo[:-1], strict=True))
+                if f > cuts.get(combo[-1], 0.0):
+                    cuts[combo[-1]] = f
+        if not cuts:
+            return 0.0  # no rule fires
+        return self._centroid_one(cuts)
 
-        Parameters
-        ----------
-        cut : ndarray, shape (6, n)
-            Cut level of each output set (OUTPUT_LABELS order) for n robots.
+    def _centroid_one(self, cuts: dict[int, float]) -> float:
+        """skfuzzy's centroid for one robot's positive cuts {set: cut}."""
+        levels = self._levels_list
+        ranks = {}
+        mask = 0
+        for k, c in cuts.items():
+            ranks[k] = bisect.bisect_left(levels, c)
+            mask |= 1 << k
+        area = moment = 0.0
+        for k0, rest, table in self._subsets_of_mask[mask]:
+            c = cuts[k0]
+            q = ranks[k0]
+            for k in rest:
+                if cuts[k] < c:
+                    c, q = cuts[k], ranks[k]
+            a0, a1, m0, m1 = table[q]
+            area += a0 + a1 * c
+            moment += m0 + m1 * c
+        shared = []
+        for k, c in cuts.items():
+            bit = 1 << k
+            q = ranks[k]
+            for side in self._crossing_info[k]:
+                info = side[q]
+                if info is None:
+                    continue
+                j, x0, x1, f0, f1, h, df, sl, seg_mask = info
+                p = x0 + (c - f0) * h / df  # skfuzzy's _interp_universe_fast
+                if seg_mask & mask == bit and x0 <= p < x1:
+                    # Only this set is nonzero on the segment: insert p directly.
+                    # (The rounded p, not the exact crossing: in the last ulps below
+                    # d_k it collapses onto a grid point, as it does in skfuzzy.)
+                    g0 = c if c < f0 else f0
+                    g1 = c if c < f1 else f1
+                    gp = sl * (p - x0) + f0  # np.interp at p
+                    gp = c if c < gp else gp if gp > 0.0 else 0.0
+                    d = h * gp - (x1 - p) * g0 - (p - x0) * g1
+                    area += 0.5 * d
+                    moment += d * (x0 + p + x1) / 6.0
+                else:
+                    shared.append((p, j))
+        if shared:
+            shared.sort()
+            area, moment = self._insert_shared(shared, cuts, area, moment)
+        return moment / (area if area > _EPS else _EPS)
 
-        Returns
-        -------
-        ndarray, shape (n,)
-            Centroid; 0.0 where every cut is 0.
-        """
-        grid, mf = self._grid, self._mf_out
-        n_pts = grid.size
-        n = cut.shape[1]
-        # Aggregated set on the grid, (n, N).
-        g = np.zeros((n, n_pts))
-        for k, (lo, hi) in enumerate(self._supports):
-            part = g[:, lo:hi]
-            np.maximum(part, np.minimum(cut[k][:, None], mf[k, lo:hi]), out=part)
-        area_moment = g @ self._weights
-        xc = self._crossings(cut).T.copy()  # (n, 12)
-        xc.sort(axis=1)
-        # The aggregated set at the crossings (skfuzzy: interp of each set's samples).
-        flat = xc.ravel()
-        gc = np.zeros(xc.shape)
-        for k, mf_k in enumerate(mf):
-            mu = np.interp(flat, grid, mf_k, left=0.0, right=0.0).reshape(xc.shape)
-            np.maximum(gc, np.minimum(mu, cut[k][:, None]), out=gc)
-        # Grid segment [seg, seg + 1] holding each crossing.
-        seg = np.searchsorted(grid, xc, side="right") - 1
-        seg = np.minimum(np.maximum(seg, 0), n_pts - 2)
-        rows = np.arange(n)[:, None]
-        x_lo, x_hi = grid[seg], grid[seg + 1]
-        g_lo, g_hi = g[rows, seg], g[rows, seg + 1]
-        # Left neighbour of each crossing: the previous crossing in the same
-        # segment, else the segment's left grid point.
-        same_prev = np.zeros(seg.shape, dtype=bool)
-        same_prev[:, 1:] = seg[:, 1:] == seg[:, :-1]
-        px = np.where(same_prev, np.concatenate((x_lo[:, :1], xc[:, :-1]), axis=1), x_lo)
-        pg = np.where(same_prev, np.concatenate((g_lo[:, :1], gc[:, :-1]), axis=1), g_lo)
-        a_in, m_in = _trapezoid_integrals(px, pg, xc, gc)
-        # The last crossing of a segment closes it to the right grid point,
-        # and the segment's grid-only trapezoid is taken out.
-        last = np.ones(seg.shape, dtype=bool)
-        last[:, :-1] = seg[:, 1:] != seg[:, :-1]
-        a_out, m_out = _trapezoid_integrals(xc, gc, x_hi, g_hi)
-        a_old, m_old = _trapezoid_integrals(x_lo, g_lo, x_hi, g_hi)
-        area = area_moment[:, 0] + (a_in + np.where(last, a_out - a_old, 0.0)).sum(axis=1)
-        moment = area_moment[:, 1] + (m_in + np.where(last, m_out - m_old, 0.0)).sum(axis=1)
-        return moment / np.maximum(area, _EPS)
+    def _insert_shared(
+        self,
+        points: list[tuple[float, int]],
+        cuts: dict[int, float],
+        area: float,
+        moment: float,
+    ) -> tuple[float, float]:
+        """Insert sorted crossing points (p, segment) where several sets are nonzero."""
+        grid, mf, slope = self._grid_list, self._mf_list, self._slope_list
+        on_segment = self._seg_sets
+        prev_seg = -1
+        x_l = g_l = 0.0
+        for p, s in points:
+            xs, x_r = grid[s], grid[s + 1]
+            if not xs <= p < x_r:  # rounded out of its segment: where np.interp puts it
+                s = min(bisect.bisect_right(grid, p) - 1, self._n_pts - 2)
+                xs, x_r = grid[s], grid[s + 1]
+            g_p = g_r = 0.0
+            g_s = -1.0 if s != prev_seg else g_l
+            for k in on_segment[s]:  # the other sets are 0 on the segment
+                c = cuts.get(k)
+                if c is None:
+                    continue
+                mk = mf[k]
+                v = slope[k][s] * (p - xs) + mk[s]  # np.interp at p
+                v = c if c < v else v
+                if v > g_p:
+                    g_p = v
+                v = mk[s + 1]
+                v = c if c < v else v
+                if v > g_r:
+                    g_r = v
+                if s != prev_seg:
+                    v = mk[s]
+                    v = c if c < v else v
+                    if v > g_s:
+                        g_s = v
+            if s != prev_seg:  # first point of its segment: left neighbour x_s
+                x_l, g_l = xs, (g_s if g_s > 0.0 else 0.0)
+            d = (x_r - x_l) * g_p - (x_r - p) * g_l - (p - x_l) * g_r
+            area += 0.5 * d
+            moment += d * (x_l + p + x_r) / 6.0
+            prev_seg, x_l, g_l = s, p, g_p
+        return area, moment
 
 
 class ObstacleFuzzy(_BatchedMamdani):
@@ -887,26 +1243,30 @@ def _benchmark(n_check: int, batches: Sequence[int], seed: int) -> None:
         t0 = time.perf_counter()
         ref = evaluate_skfuzzy(system, d, a, v if vac else None)
         t_ref = (time.perf_counter() - t0) / n_check
-        got = fast.evaluate(d, a, v) if vac else fast.evaluate(d, a)
+        inputs = (d, a, v) if vac else (d, a)
+        got = fast.evaluate(*inputs)  # the vectorised path
+        one = np.array([fast.evaluate_one(*x) for x in zip(*inputs, strict=True)])  # scalar
         diff = float(np.max(np.abs(got - ref)))
+        diff_one = float(np.max(np.abs(one - ref)))
         print(
-            f"  {name}: max |numpy - skfuzzy| = {diff:.2e}; "
-            f"skfuzzy {t_ref * 1e3:.3f} ms per evaluation"
+            f"  {name}: max |numpy - skfuzzy| = {diff:.2e} batched, {diff_one:.2e} one at "
+            f"a time; skfuzzy {t_ref * 1e3:.3f} ms per evaluation"
         )
         for batch in batches:
             d, a, v = random_inputs(rng, batch, fast.activation_distance, design)
             args = (d, a, v) if vac else (d, a)
-            reps = max(20, 20000 // batch)
+            reps = max(20, 5000 // batch)
             fast.evaluate(*args)
-            best = math.inf
-            for _ in range(5):
+            times = []
+            for _ in range(7):
                 t0 = time.perf_counter()
                 for _ in range(reps):
                     fast.evaluate(*args)
-                best = min(best, (time.perf_counter() - t0) / reps)
-            per_robot = best / batch
+                times.append((time.perf_counter() - t0) / reps)
+            per_call = statistics.median(times)
+            per_robot = per_call / batch
             print(
-                f"    numpy batch of {batch:5d}: {best * 1e6:8.1f} us per call, "
+                f"    numpy batch of {batch:5d}: {per_call * 1e6:8.1f} us per call, "
                 f"{per_robot * 1e6:7.2f} us per robot-evaluation, "
                 f"speed-up x{t_ref / per_robot:.0f}"
             )
@@ -917,7 +1277,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--n-check", type=int, default=10000, help="inputs compared")
     parser.add_argument(
-        "--batch", type=int, nargs="+", default=[1, 3, 100, 1000], help="robots per numpy call"
+        "--batch", type=int, nargs="+", default=[1, 3, 10, 100, 1000], help="robots per call"
     )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
