@@ -41,14 +41,12 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from formation_mj.scenario import PLANTS, ScenarioError, load_scenario, parse_value
+from formation_mj.signals import StopFlag
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -83,7 +81,8 @@ class _Progress:
             self._bar.stop()
 
 
-def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--set``, ``--duration`` and ``--seed`` options as dotted overrides."""
     out: dict[str, Any] = {}
     for item in args.set or []:
         key, sep, value = item.partition("=")
@@ -138,7 +137,7 @@ class _Interrupted(Exception):
         self.signum = signum
 
 
-class _StopOnSignal:
+class _StopOnSignal(StopFlag):
     """Turn SIGINT/SIGTERM during a run into a clean stop at a control-step boundary.
 
     A :class:`~formation_mj.simulation.StepObserver` placed after the MCAP
@@ -149,8 +148,8 @@ class _StopOnSignal:
     """
 
     def __init__(self) -> None:
+        super().__init__()
         self.rec: Any = None
-        self.signum: int | None = None
 
     def on_step(self, k: int, rec: Any) -> None:
         self.rec = rec
@@ -160,28 +159,13 @@ class _StopOnSignal:
     def close(self, rec: Any) -> None:
         self.rec = rec
 
-    def _handler(self, signum: int, frame: Any) -> None:
-        self.signum = signum
-
-    @contextmanager
-    def armed(self) -> Iterator[None]:
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-        old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
-
 
 def cmd_run(args: argparse.Namespace) -> int:
     from formation_mj.metrics import compute_metrics
     from formation_mj.outputs import atomic_directory, write_metrics, write_timeseries
     from formation_mj.simulation import prepare, simulate
 
-    sc = load_scenario(args.scenario, plant=args.plant, overrides=_overrides(args))
+    sc = load_scenario(args.scenario, plant=args.plant, overrides=cli_overrides(args))
     out_dir = Path(args.out) if args.out else Path("runs") / sc.name
     if out_dir.exists() and not out_dir.is_dir():
         raise ScenarioError(str(out_dir), "--out", "exists and is not a folder")

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.scenario import ScenarioError, load_scenario, parse_value
+from formation_mj.scenario import ScenarioError, load_scenario
 
 #: Plant order in the report: the physics first, the paper's ideal kinematics second.
 ORDER: tuple[str, ...] = ("mujoco", "kinematic")
@@ -351,20 +351,6 @@ def draw_compare(robot_names: Sequence[str], t: np.ndarray,
 # The command.
 
 
-def _overrides(args: argparse.Namespace) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for item in args.set or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ScenarioError(args.scenario, "--set", f"expected dotted.key=value, got {item!r}")
-        out[key.strip()] = parse_value(value.strip())
-    if args.duration is not None:
-        out["duration"] = args.duration
-    if args.seed is not None:
-        out["seed"] = args.seed
-    return out
-
-
 def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
                 overrides: Mapping[str, Any] | None = None) -> tuple[Path, dict[str, Any]]:
     """Run ``scenario`` on both plants and write the report into ``out_dir``.
@@ -417,7 +403,9 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``formation-mj compare``: see the module docstring."""
-    out, numbers = run_compare(args.scenario, args.out, _overrides(args))
+    from formation_mj.cli import cli_overrides
+
+    out, numbers = run_compare(args.scenario, args.out, cli_overrides(args))
     print(f"{'robot':<12} {'RMS same-step':>14} {'shape RMS':>10} {'track M':>8} "
           f"{'track K':>8} {'contacts M/K':>13}")
     for name, e in numbers["robots"].items():

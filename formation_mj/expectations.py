@@ -44,16 +44,15 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from formation_mj.validation import Invalid, fraction, nonneg, number, positive, type_name
+
 DEFAULT_PLANTS: tuple[str, ...] = ("mujoco", "kinematic")
 
 
-class ExpectationError(ValueError):
-    """An invalid ``[expect]`` table: the key path and what is wrong."""
-
-    def __init__(self, key: str, problem: str) -> None:
-        super().__init__(f"{key}: {problem}")
-        self.key = key
-        self.problem = problem
+#: An invalid ``[expect]`` table: ``.key`` path and ``.problem`` (the shared
+#: :class:`formation_mj.validation.Invalid`, so the scenario loader reports it
+#: like any other key).
+ExpectationError = Invalid
 
 
 # --------------------------------------------------------------------------
@@ -85,51 +84,16 @@ class KeySpec:
     meaning: str
 
 
-def _type_name(v: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string",
-            list: "array", dict: "table"}.get(type(v), type(v).__name__)
-
-
-def _number(v: Any, key: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ExpectationError(key, f"expected a number, got {_type_name(v)} {v!r}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ExpectationError(key, f"must be finite, got {v!r}")
-    return x
-
-
-def _nonneg(v: Any, key: str) -> float:
-    x = _number(v, key)
-    if x < 0.0:
-        raise ExpectationError(key, f"must be >= 0, got {v!r}")
-    return x
-
-
-def _positive(v: Any, key: str) -> float:
-    x = _number(v, key)
-    if x <= 0.0:
-        raise ExpectationError(key, f"must be > 0, got {v!r}")
-    return x
-
-
-def _fraction(v: Any, key: str) -> float:
-    x = _number(v, key)
-    if not 0.0 <= x <= 1.0:
-        raise ExpectationError(key, f"must be in [0, 1], got {v!r}")
-    return x
-
-
 def _count(v: Any, key: str) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
-        raise ExpectationError(key, f"expected an integer, got {_type_name(v)} {v!r}")
+        raise ExpectationError(key, f"expected an integer, got {type_name(v)} {v!r}")
     if v < 0:
         raise ExpectationError(key, f"must be >= 0, got {v!r}")
     return int(v)
 
 
 _SPECS: tuple[KeySpec, ...] = (
-    KeySpec("reach_goal_within_s", "max", "s", False, False, _positive,
+    KeySpec("reach_goal_within_s", "max", "s", False, False, positive,
             "the formation is at the goal (metrics goal_time_s) by this time"),
     KeySpec("convoy_switches_min", "min", "count", False, False, _count,
             "at least this many switches from formation to convoy"),
@@ -137,19 +101,19 @@ _SPECS: tuple[KeySpec, ...] = (
             "robot-robot contact events the robot takes part in"),
     KeySpec("max_robot_obstacle_contacts", "max", "count", True, False, _count,
             "robot-obstacle contact events of the robot"),
-    KeySpec("max_penetration_m", "max", "m", True, False, _nonneg,
+    KeySpec("max_penetration_m", "max", "m", True, False, nonneg,
             "deepest contact (robot or obstacle) of the robot"),
-    KeySpec("min_obstacle_clearance_m", "min", "m", True, False, _number,
+    KeySpec("min_obstacle_clearance_m", "min", "m", True, False, number,
             "smallest footprint-to-obstacle gap of the robot"),
-    KeySpec("min_robot_gap_m", "min", "m", True, False, _number,
+    KeySpec("min_robot_gap_m", "min", "m", True, False, number,
             "smallest footprint gap between the robot and any other"),
-    KeySpec("max_rms_tracking_error_m", "max", "m", True, False, _nonneg,
+    KeySpec("max_rms_tracking_error_m", "max", "m", True, False, nonneg,
             "RMS of |e_z| against the robot's reference"),
-    KeySpec("max_rms_formation_error_m", "max", "m", True, True, _nonneg,
+    KeySpec("max_rms_formation_error_m", "max", "m", True, True, nonneg,
             "RMS distance to the formation-shape slot while the formation is held"),
-    KeySpec("max_saturation_fraction", "max", "fraction", True, False, _fraction,
+    KeySpec("max_saturation_fraction", "max", "fraction", True, False, fraction,
             "fraction of control steps with a saturated wheel command"),
-    KeySpec("min_vac_correction_rad_s", "min", "rad/s", True, True, _nonneg,
+    KeySpec("min_vac_correction_rad_s", "min", "rad/s", True, True, nonneg,
             "the VAC's largest weighted wheel-speed correction, |k3 dw_VAC|"),
 )
 
@@ -269,13 +233,13 @@ def parse_expect(raw: Any, robot_names: Sequence[str],
             raise ExpectationError(f"{key}.{r}", f"robot name {r!r} is also an [expect] "
                                    f"key or plant name; rename the robot")
     if not isinstance(raw, dict):
-        raise ExpectationError(key, f"expected a table, got {_type_name(raw)}")
+        raise ExpectationError(key, f"expected a table, got {type_name(raw)}")
     chosen = tuple(plants)
     if "plants" in raw:
         v = raw["plants"]
         if not isinstance(v, list) or not v:
             raise ExpectationError(f"{key}.plants", f"expected a non-empty array of plant "
-                                   f"names, got {_type_name(v)} {v!r}")
+                                   f"names, got {type_name(v)} {v!r}")
         for i, p in enumerate(v):
             if p not in plants:
                 raise ExpectationError(f"{key}.plants[{i + 1}]", f"must be one of "
@@ -291,7 +255,7 @@ def parse_expect(raw: Any, robot_names: Sequence[str],
 
 def _layer(raw: Any, key: str, robots: tuple[str, ...], plants: Sequence[str]) -> Layer:
     if not isinstance(raw, dict):
-        raise ExpectationError(key, f"expected a table, got {_type_name(raw)}")
+        raise ExpectationError(key, f"expected a table, got {type_name(raw)}")
     specs = key_specs()
     values: list[tuple[str, float | int]] = []
     tables: list[tuple[str, Values]] = []
@@ -317,7 +281,7 @@ def _layer(raw: Any, key: str, robots: tuple[str, ...], plants: Sequence[str]) -
 def _robot_table(raw: Any, key: str, robot: str, is_leader: bool) -> Values:
     if not isinstance(raw, dict):
         raise ExpectationError(key, f"expected a table of limits for robot {robot!r}, "
-                               f"got {_type_name(raw)} {raw!r}")
+                               f"got {type_name(raw)} {raw!r}")
     specs = key_specs()
     out: list[tuple[str, float | int]] = []
     for k, v in raw.items():

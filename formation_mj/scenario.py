@@ -19,14 +19,13 @@ robots overlapping at the start, no collision-free path) are done by
 
 from __future__ import annotations
 
-import math
 import tomllib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from formation_mj.expectations import ExpectationError, Expectations, parse_expect
+from formation_mj.expectations import Expectations, parse_expect
 from formation_mj.params import (
     PRESET_OVERRIDES,
     PRESETS,
@@ -38,6 +37,25 @@ from formation_mj.params import (
     PhysicsConfig,
     RobotVariation,
     SwitchingConfig,
+)
+from formation_mj.validation import (
+    Checker,
+    Invalid,
+    boolean,
+    choice,
+    fraction,
+    integer,
+    name,
+    nonneg,
+    number,
+    pose,
+    positive,
+    string,
+    table,
+    type_name,
+    vec2,
+    vector,
+    vector_list,
 )
 
 PLANTS: tuple[str, ...] = ("mujoco", "kinematic")
@@ -141,110 +159,7 @@ class Scenario:
 
 # --------------------------------------------------------------------------
 # Value checkers: each takes (value, key) and returns the cleaned value or
-# raises _Bad(problem). They are combined into per-section schemas below.
-
-
-class _Bad(Exception):
-    def __init__(self, key: str, problem: str) -> None:
-        super().__init__(problem)
-        self.key = key
-        self.problem = problem
-
-
-Checker = Callable[[Any, str], Any]
-
-
-def _type_name(v: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string",
-            list: "array", dict: "table"}.get(type(v), type(v).__name__)
-
-
-def _number(v: Any, key: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise _Bad(key, f"expected a number, got {_type_name(v)} {v!r}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise _Bad(key, f"must be finite, got {v!r}")
-    return x
-
-
-def _positive(v: Any, key: str) -> float:
-    x = _number(v, key)
-    if x <= 0.0:
-        raise _Bad(key, f"must be > 0, got {v!r}")
-    return x
-
-
-def _nonneg(v: Any, key: str) -> float:
-    x = _number(v, key)
-    if x < 0.0:
-        raise _Bad(key, f"must be >= 0, got {v!r}")
-    return x
-
-
-def _fraction(v: Any, key: str) -> float:
-    x = _number(v, key)
-    if not 0.0 <= x <= 1.0:
-        raise _Bad(key, f"must be in [0, 1], got {v!r}")
-    return x
-
-
-def _integer(v: Any, key: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise _Bad(key, f"expected an integer, got {_type_name(v)} {v!r}")
-    if v < 0:
-        raise _Bad(key, f"must be >= 0, got {v!r}")
-    return int(v)
-
-
-def _boolean(v: Any, key: str) -> bool:
-    if not isinstance(v, bool):
-        raise _Bad(key, f"expected true or false, got {_type_name(v)} {v!r}")
-    return v
-
-
-def _string(v: Any, key: str) -> str:
-    if not isinstance(v, str):
-        raise _Bad(key, f"expected a string, got {_type_name(v)} {v!r}")
-    return v
-
-
-def _name(v: Any, key: str) -> str:
-    s = _string(v, key)
-    if not s or not all(c.isalnum() or c in "_-" for c in s):
-        raise _Bad(key, f"must be a non-empty name of letters, digits, '_' or '-', got {v!r}")
-    return s
-
-
-def _choice(options: Sequence[str]) -> Checker:
-    def check(v: Any, key: str) -> str:
-        s = _string(v, key)
-        if s not in options:
-            raise _Bad(key, f"must be one of {', '.join(map(repr, options))}, got {v!r}")
-        return s
-
-    return check
-
-
-def _vector(n: int) -> Checker:
-    def check(v: Any, key: str) -> tuple[float, ...]:
-        if not isinstance(v, list):
-            raise _Bad(key, f"expected an array of {n} numbers, got {_type_name(v)} {v!r}")
-        if len(v) != n:
-            raise _Bad(key, f"expected {n} numbers, got {len(v)}")
-        return tuple(_number(x, f"{key}[{i}]") for i, x in enumerate(v))
-
-    return check
-
-
-def _vector_list(v: Any, key: str) -> tuple[tuple[float, float], ...]:
-    if not isinstance(v, list):
-        raise _Bad(key, f"expected an array of [x, y] points, got {_type_name(v)}")
-    return tuple(_vector(2)(p, f"{key}[{i}]") for i, p in enumerate(v))
-
-
-_vec2 = _vector(2)
-_pose = _vector(3)
+# raises Invalid(problem). They are combined into per-section schemas below.
 
 
 def _value_or_range(lower: float) -> Checker:
@@ -252,32 +167,16 @@ def _value_or_range(lower: float) -> Checker:
 
     def check(v: Any, key: str) -> float | tuple[float, float]:
         if isinstance(v, list):
-            lo, hi = _vector(2)(v, key)
+            lo, hi = vector(2)(v, key)
             if lo < lower or hi < lo:
-                raise _Bad(key, f"expected [lo, hi] with {lower} <= lo <= hi, got {v!r}")
+                raise Invalid(key, f"expected [lo, hi] with {lower} <= lo <= hi, got {v!r}")
             return (lo, hi)
-        x = _number(v, key)
+        x = number(v, key)
         if x < lower:
-            raise _Bad(key, f"must be >= {lower}, got {v!r}")
+            raise Invalid(key, f"must be >= {lower}, got {v!r}")
         return x
 
     return check
-
-
-def _table(raw: Any, key: str, schema: Mapping[str, Checker],
-           required: Sequence[str] = ()) -> dict[str, Any]:
-    """Check one TOML table against ``schema``; unknown keys are errors."""
-    if not isinstance(raw, dict):
-        raise _Bad(key, f"expected a table, got {_type_name(raw)}")
-    prefix = f"{key}." if key else ""
-    for k in raw:
-        if k not in schema:
-            known = ", ".join(sorted(schema))
-            raise _Bad(f"{prefix}{k}", f"unknown key (known keys here: {known})")
-    for k in required:
-        if k not in raw:
-            raise _Bad(f"{prefix}{k}", "required key is missing")
-    return {k: schema[k](v, f"{prefix}{k}") for k, v in raw.items()}
 
 
 # Gains are all numbers; some must be strictly positive.
@@ -290,49 +189,49 @@ def _gain_schema(cls: type) -> dict[str, Checker]:
     out: dict[str, Checker] = {}
     for f in fields(cls):
         if f.name in _GAIN_POSITIVE:
-            out[f.name] = _positive
+            out[f.name] = positive
         elif f.name in _GAIN_FRACTION:
-            out[f.name] = _fraction
+            out[f.name] = fraction
         else:
-            out[f.name] = _nonneg
+            out[f.name] = nonneg
     return out
 
 
 _TOP = {
-    "name": _name, "duration": _positive, "description": _string, "seed": _integer,
-    "plant": _choice(PLANTS), "path": lambda v, k: v, "leader": lambda v, k: v,
+    "name": name, "duration": positive, "description": string, "seed": integer,
+    "plant": choice(PLANTS), "path": lambda v, k: v, "leader": lambda v, k: v,
     "followers": lambda v, k: v, "obstacles": lambda v, k: v, "control": lambda v, k: v,
     "physics": lambda v, k: v, "switching": lambda v, k: v, "expect": lambda v, k: v,
     "noise": lambda v, k: v,
 }
 _PATH = {
-    "start": _vec2, "goal": _vec2, "waypoints": _vector_list, "speed": _positive,
-    "accel": _positive, "clearance": _nonneg, "corner_radius": _positive,
-    "goal_tolerance": _positive,
+    "start": vec2, "goal": vec2, "waypoints": vector_list, "speed": positive,
+    "accel": positive, "clearance": nonneg, "corner_radius": positive,
+    "goal_tolerance": positive,
 }
-_LEADER = {"start": _pose}
-_FOLLOWER = {"name": _name, "start": _pose, "p": _nonneg, "q": _number}
-_OBSTACLE = {"center": _vec2, "radius": _positive}
+_LEADER = {"start": pose}
+_FOLLOWER = {"name": name, "start": pose, "p": nonneg, "q": number}
+_OBSTACLE = {"center": vec2, "radius": positive}
 _CONTROL = {
-    "control_period": _positive, "saturation": _choice(("clip", "scale")),
-    "preset": _choice(PRESETS), "leader": lambda v, k: v, "followers": lambda v, k: v,
+    "control_period": positive, "saturation": choice(("clip", "scale")),
+    "preset": choice(PRESETS), "leader": lambda v, k: v, "followers": lambda v, k: v,
 }
-_PHYSICS = {"timestep": _positive}
+_PHYSICS = {"timestep": positive}
 _SWITCHING = {
-    "enabled": _boolean, "convoy_spacing": _positive, "ramp_distance": _positive,
-    "margin": _nonneg, "lookahead": _nonneg, "hold_distance": _nonneg,
+    "enabled": boolean, "convoy_spacing": positive, "ramp_distance": positive,
+    "margin": nonneg, "lookahead": nonneg, "hold_distance": nonneg,
 }
 
 
-_NOISE_ROBOT = {"friction": _positive, "payload_mass": _nonneg}
+_NOISE_ROBOT = {"friction": positive, "payload_mass": nonneg}
 
 
 def _noise(raw: Any, robot_names: Sequence[str]) -> NoiseConfig:
     """``[noise]`` with optional ``[noise.<robot>]`` sub-tables."""
     if not isinstance(raw, dict):
-        raise _Bad("noise", f"expected a table, got {_type_name(raw)}")
+        raise Invalid("noise", f"expected a table, got {type_name(raw)}")
     schema: dict[str, Checker] = {
-        "position_std": _nonneg, "heading_std": _nonneg, "wheel_speed_std": _nonneg,
+        "position_std": nonneg, "heading_std": nonneg, "wheel_speed_std": nonneg,
         "friction": _value_or_range(1e-9), "payload_mass": _value_or_range(0.0),
     }
     robots: list[tuple[str, RobotVariation]] = []
@@ -340,84 +239,81 @@ def _noise(raw: Any, robot_names: Sequence[str]) -> NoiseConfig:
     for k, v in raw.items():
         if isinstance(v, dict):
             if k not in robot_names:
-                raise _Bad(f"noise.{k}", "unknown key or robot (robots: "
+                raise Invalid(f"noise.{k}", "unknown key or robot (robots: "
                            f"{', '.join(robot_names)}; keys: {', '.join(sorted(schema))})")
-            robots.append((k, RobotVariation(**_table(v, f"noise.{k}", _NOISE_ROBOT))))
+            robots.append((k, RobotVariation(**table(v, f"noise.{k}", _NOISE_ROBOT))))
         else:
             flat[k] = v
-    return NoiseConfig(**_table(flat, "noise", schema), robots=tuple(robots))
+    return NoiseConfig(**table(flat, "noise", schema), robots=tuple(robots))
 
 
 def _array_of_tables(raw: Any, key: str) -> list[dict[str, Any]]:
     if not isinstance(raw, list) or not all(isinstance(x, dict) for x in raw):
-        raise _Bad(key, f"expected an array of tables ([[{key}]]), got {_type_name(raw)}")
+        raise Invalid(key, f"expected an array of tables ([[{key}]]), got {type_name(raw)}")
     return raw
 
 
 def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
-    top = _table(raw, "", _TOP, required=("name", "duration", "path", "leader"))
-    path_raw = _table(top["path"], "path", _PATH, required=("start", "goal"))
-    leader = _table(top["leader"], "leader", _LEADER, required=("start",))
+    top = table(raw, "", _TOP, required=("name", "duration", "path", "leader"))
+    path_raw = table(top["path"], "path", _PATH, required=("start", "goal"))
+    leader = table(top["leader"], "leader", _LEADER, required=("start",))
 
     followers: list[FollowerSpec] = []
     for i, fr in enumerate(_array_of_tables(top.get("followers", []), "followers")):
-        f = _table(fr, f"followers[{i + 1}]", _FOLLOWER, required=("start", "p", "q"))
+        f = table(fr, f"followers[{i + 1}]", _FOLLOWER, required=("start", "p", "q"))
         followers.append(FollowerSpec(f.get("name", f"follower{i + 1}"), f["start"],
                                       f["p"], f["q"]))
     obstacles: list[ObstacleSpec] = []
     for i, orr in enumerate(_array_of_tables(top.get("obstacles", []), "obstacles")):
-        o = _table(orr, f"obstacles[{i + 1}]", _OBSTACLE, required=("center", "radius"))
+        o = table(orr, f"obstacles[{i + 1}]", _OBSTACLE, required=("center", "radius"))
         obstacles.append(ObstacleSpec(f"obstacle{i + 1}", o["center"], o["radius"]))
 
     seen: dict[str, str] = {"leader": "leader"}
     for i, f in enumerate(followers):
         key = f"followers[{i + 1}].name"
         if f.name.startswith("obstacle"):
-            raise _Bad(key, f"robot names may not start with 'obstacle', got {f.name!r}")
+            raise Invalid(key, f"robot names may not start with 'obstacle', got {f.name!r}")
         if f.name in seen:
-            raise _Bad(key, f"duplicate robot name {f.name!r} (also {seen[f.name]})")
+            raise Invalid(key, f"duplicate robot name {f.name!r} (also {seen[f.name]})")
         seen[f.name] = key
 
-    control_raw = _table(top.get("control", {}), "control", _CONTROL)
+    control_raw = table(top.get("control", {}), "control", _CONTROL)
     preset = control_raw.get("preset", "paper")
     over = PRESET_OVERRIDES[preset]
-    lg = _table(control_raw.get("leader", {}), "control.leader", _gain_schema(LeaderGains))
-    fg = _table(control_raw.get("followers", {}), "control.followers",
+    lg = table(control_raw.get("leader", {}), "control.leader", _gain_schema(LeaderGains))
+    fg = table(control_raw.get("followers", {}), "control.followers",
                 _gain_schema(FollowerGains))
     leader_gains = LeaderGains(**{**over, **lg})
     follower_gains = FollowerGains(**{**over, **fg})
     if follower_gains.d_c2 <= follower_gains.d_c1:
-        raise _Bad("control.followers.d_c2",
+        raise Invalid("control.followers.d_c2",
                    f"must be > d_c1 = {follower_gains.d_c1}, got {follower_gains.d_c2}")
     if follower_gains.kp_min > follower_gains.kp_max:
-        raise _Bad("control.followers.kp_min",
+        raise Invalid("control.followers.kp_min",
                    f"must be <= kp_max = {follower_gains.kp_max}, got {follower_gains.kp_min}")
     control = ControlConfig(
         control_period=control_raw.get("control_period", ControlConfig.control_period),
         saturation=control_raw.get("saturation", ControlConfig.saturation),
         preset=preset, leader=leader_gains, followers=follower_gains,
     )
-    physics = PhysicsConfig(**_table(top.get("physics", {}), "physics", _PHYSICS))
+    physics = PhysicsConfig(**table(top.get("physics", {}), "physics", _PHYSICS))
     ratio = control.control_period / physics.timestep
     if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
-        raise _Bad("control.control_period",
+        raise Invalid("control.control_period",
                    f"must be a whole multiple of physics.timestep = {physics.timestep} s, "
                    f"got {control.control_period} s ({ratio:.6g} timesteps)")
     duration = top["duration"]
     if duration < control.control_period:
-        raise _Bad("duration", f"must be at least one control period "
+        raise Invalid("duration", f"must be at least one control period "
                    f"({control.control_period} s), got {duration}")
-    switching = SwitchingConfig(**_table(top.get("switching", {}), "switching", _SWITCHING))
+    switching = SwitchingConfig(**table(top.get("switching", {}), "switching", _SWITCHING))
 
     path = PathConfig(**path_raw)
     noise = _noise(top.get("noise", {}), ("leader", *(f.name for f in followers)))
     expect = None
     if "expect" in top:
         names = ("leader", *(f.name for f in followers))
-        try:
-            expect = parse_expect(top["expect"], names, PLANTS)
-        except ExpectationError as exc:
-            raise _Bad(exc.key, exc.problem) from None
+        expect = parse_expect(top["expect"], names, PLANTS)  # raises Invalid
     return Scenario(
         name=top["name"], duration=duration, source=source,
         description=top.get("description", ""), seed=top.get("seed", 0),
@@ -474,7 +370,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
         apply_overrides(tree, overrides, source)
     try:
         return _build(tree, source, plant)
-    except _Bad as bad:
+    except Invalid as bad:
         raise ScenarioError(source, bad.key, bad.problem) from None
 
 

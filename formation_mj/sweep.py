@@ -75,6 +75,7 @@ from types import MappingProxyType
 from typing import Any
 
 from formation_mj.scenario import PLANTS, ScenarioError, parse_scenario
+from formation_mj.signals import StopFlag
 
 #: Bumped when the meaning of a part file changes (it is part of the run key).
 PART_FORMAT = 1
@@ -592,32 +593,6 @@ class SweepResult:
         return len(self.runs) - sum(self.counts.values())
 
 
-class _StopFlag:
-    """SIGINT/SIGTERM set :attr:`signum` (in the main thread) instead of raising.
-
-    The sweep loop checks the flag between finished runs, so a signal never
-    cuts a part file or the bookkeeping in the middle.
-    """
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        self.signum = signum
-
-    @contextmanager
-    def armed(self) -> Iterator[None]:
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-        old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
-
-
 def default_workers() -> int:
     """The number of cores this process may run on."""
     try:
@@ -770,7 +745,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
     for o in outcomes.values():
         counts[o["status"]] += 1
     bar = _Bar(len(runs), counts, enabled=progress and bool(todo))
-    stop = _StopFlag()
+    stop = StopFlag()
     try:
         with stop.armed():
             if todo and stop.signum is None and client is not None:
@@ -794,7 +769,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
 
 def _execute(client: Any, sweep: Sweep, todo: Sequence[RunSpec], parts: Path,
              outcomes: dict[str, dict[str, Any]], result: SweepResult, bar: _Bar,
-             stop: _StopFlag) -> None:
+             stop: StopFlag) -> None:
     """Submit ``todo`` and store each outcome as it arrives, until done or stopped."""
     from distributed import as_completed
 
