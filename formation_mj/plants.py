@@ -125,12 +125,15 @@ class MujocoPlant:
     control_period : float
         Control period [s]; a whole multiple of ``model.opt.timestep``.
     contact_screen : bool, optional
-        Skip contact classification for a control period when no two
-        entities can touch during it (default True). The test is
-        conservative: footprint gaps are compared with the distance each
-        robot can travel in one period from its current planar speed with
-        acceleration bounded by :attr:`ACCEL_BOUND` (above the wheel
-        traction limit), so the samples are the same as without the screen.
+        Skip contact classification while no two entities can touch
+        (default True). The test is conservative: footprint gaps are
+        compared with the distance each robot can travel from its current
+        planar speed with its acceleration bounded by twice the wheels'
+        traction limit (2·mu_max·g, mu_max the largest wheel friction in the
+        compiled model), so the samples are the same as without the screen.
+        It gives the number of whole control periods during which no contact
+        is possible and is not evaluated again before they have passed
+        (without contacts nothing else can accelerate a robot faster).
 
     Raises
     ------
@@ -139,10 +142,6 @@ class MujocoPlant:
     """
 
     kind = "mujoco"
-    ACCEL_BOUND = 40.0
-    """Bound on a free robot's planar acceleration for the contact screen [m/s^2]:
-    twice the traction limit mu g = 19.6 m/s^2 (wheel friction 2); the reach
-    (v + a T) T used with it doubles the a T^2 / 2 term once more."""
 
     def __init__(
         self,
@@ -175,6 +174,12 @@ class MujocoPlant:
         self._collector = ContactCollector(geometric=False)
         self._warnings = self._warning_counts()
         self._obstacles = ObstacleIndex(geometry.obstacle_centers, geometry.obstacle_radii)
+        self._screen_until = 0
+        wheels = index.geom_entity < 0  # not a bumper / obstacle: floor, wheels, visuals
+        mu_max = float(model.geom_friction[wheels, 0].max()) if wheels.any() else 0.0
+        #: Bound on a robot's planar acceleration without contacts [m/s^2]:
+        #: twice the traction limit mu_max * g.
+        self.accel_bound = 2.0 * max(mu_max, 1e-3) * float(np.linalg.norm(model.opt.gravity))
         self._qpos_xy = index.qpos_pose[:, :2]
         self._qvel_xy = index.qvel_pose[:, :2]
 
@@ -197,39 +202,48 @@ class MujocoPlant:
         w = self.data.warning
         return tuple(w[i].number for i in range(len(_WARNING_NAMES)))
 
-    def _may_touch(self) -> bool:
-        """Whether two entities can touch during the next control period.
+    def _safe_periods(self) -> int:
+        """Whole control periods from now during which no two entities can touch.
 
-        Conservative: each robot can travel at most ``reach`` = (speed +
-        ACCEL_BOUND·T)·T in the period; a pair can touch only if its gap is
-        within the sum of the reaches. The nearest obstacle per robot comes
-        from a k-d tree in large scenes; robot pairs are checked against the
-        largest reach and footprint, which only makes the screen more
-        conservative.
+        Each robot travels at most (v + A·T)·T in a time T (a robot's planar
+        speed grows by at most A = :attr:`accel_bound` per second without
+        contacts); a pair can touch only once its gap is within the sum of
+        the two reaches. The nearest obstacle per robot comes from a k-d tree
+        in large scenes; robot pairs are checked against the largest speed
+        and footprint, which only makes the screen more conservative.
+        0 means a contact is possible within the next period.
         """
         d = self.data
         g = self.geometry
-        period = self.control_period
+        a = self.accel_bound
         xy = d.qpos[self._qpos_xy]
         vel = d.qvel[self._qvel_xy]
-        reach = (np.hypot(vel[:, 0], vel[:, 1]) + self.ACCEL_BOUND * period) * period
+        speed = np.hypot(vel[:, 0], vel[:, 1])
         slack = 1e-3
+        horizon = np.inf
         if g.n_obstacles:
             gap, _ = self._obstacles.nearest(xy)
-            if bool((gap - g.footprint_radius <= reach + slack).any()):
-                return True
+            gap = gap - g.footprint_radius - slack
+            # (v + a T) T = gap  ->  T = (-v + sqrt(v^2 + 4 a gap)) / (2 a)
+            t = (np.sqrt(speed * speed + 4.0 * a * np.maximum(gap, 0.0)) - speed) / (2.0 * a)
+            horizon = float(t.min())
         n = g.n_robots
-        if n < 2:
-            return False
-        if n <= 32:
-            diff = xy[None, :, :] - xy[:, None, :]
-            dist = np.hypot(diff[..., 0], diff[..., 1])
-            np.fill_diagonal(dist, np.inf)
-            nearest = dist.min(axis=1)
-        else:
-            nearest = cKDTree(xy).query(xy, k=2)[0][:, 1]
-        bound = nearest - g.footprint_radius - float(g.footprint_radius.max())
-        return bool((bound <= reach + float(reach.max()) + slack).any())
+        if n >= 2:
+            if n <= 32:
+                diff = xy[None, :, :] - xy[:, None, :]
+                dist = np.hypot(diff[..., 0], diff[..., 1])
+                np.fill_diagonal(dist, np.inf)
+                nearest = dist.min(axis=1)
+            else:
+                nearest = cKDTree(xy).query(xy, k=2)[0][:, 1]
+            gap = nearest - g.footprint_radius - float(g.footprint_radius.max()) - slack
+            # (v_i + v_max) T + 2 a T^2 = gap
+            v = speed + float(speed.max())
+            t = (np.sqrt(v * v + 8.0 * a * np.maximum(gap, 0.0)) - v) / (4.0 * a)
+            horizon = min(horizon, float(t.min()))
+        if not np.isfinite(horizon):
+            return 1 << 30
+        return int(horizon // self.control_period)
 
     def step(self, wheel_cmd: np.ndarray) -> None:
         """Apply wheel commands and advance one control period.
@@ -251,7 +265,14 @@ class MujocoPlant:
         m, d = self.model, self.data
         cmd = _checked_command(wheel_cmd, self.geometry.n_robots)
         d.ctrl[self._act] = cmd.reshape(-1)
-        watch = (not self.contact_screen) or self._may_touch()
+        if not self.contact_screen:
+            watch = True
+        elif self._periods >= self._screen_until:
+            safe = self._safe_periods()
+            watch = safe == 0
+            self._screen_until = self._periods + max(safe, 1)
+        else:
+            watch = False
         base = self._periods * self.n_substeps
         dt = self._dt
         geom_entity = self.index.geom_entity
