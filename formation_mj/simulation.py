@@ -329,12 +329,16 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             # What the controllers see: the measured pose ([noise], else the truth).
             meas = pose if noise is None else noise.measure(pose)
             path.append(meas[0])
+            # Nearest obstacle, eq. (6) (also tells the switching whether the
+            # leader is anywhere near an obstacle).
+            obs = nearest_obstacle(meas, fp, g.obstacle_centers, g.obstacle_radii,
+                                   obstacle_index)
             # References: leader from the plan, followers from eq. (2).
             ref_xy = np.empty((n, 2))
             ref_phi = np.empty(n)
             ref_xy[0], ref_phi[0] = lead_xy[k], lead_phi[k]
             state = switch.update(meas[0, :2], float(meas[0, 2]), path.length,
-                                  float(lead_sigma[k]))
+                                  float(lead_sigma[k]), float(obs.gap[0] + fp[0]))
             if state.switched:
                 rec.mode_switches.append({"t": round(t, 9), "to": state.mode})
             if nf:
@@ -346,11 +350,9 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             v_ref[0] = lead_vel[k]
             v_ref[1:] = 0.0 if prev_ref is None else (ref_xy[1:] - prev_ref) / h
             prev_ref = ref_xy[1:].copy()
-            # Perception: eqs. (6), (7).
+            # Nearest robot, eq. (7).
             vel = (meas[:, :2] - prev_pose[:, :2]) / h
             prev_pose = meas
-            obs = nearest_obstacle(meas, fp, g.obstacle_centers, g.obstacle_radii,
-                                   obstacle_index)
             veh = nearest_robot(meas, vel, fp)
             d_tv = veh.gap.copy()
             d_tv[0] = np.inf  # the leader has no VAC (paper §4)

@@ -74,3 +74,15 @@ def test_disabled_keeps_formation():
     log = drive(make(enabled=False))
     assert not any(st.switched for _, st in log)
     np.testing.assert_allclose(log[-1][1].q, [0.4, -0.4])
+
+
+def test_leader_clearance_shortcut_gives_the_same_switching():
+    # Passing the leader's clearance (centre to nearest obstacle surface) only
+    # skips slot checks that cannot hit; the switching must be identical.
+    a, b = make(), make()
+    for k in range(1101):
+        s = k * 0.01
+        clearance = float(np.hypot(s - 5.0, 0.6)) - 0.3
+        sa = a.update(np.array([s, 0.0]), 0.0, s, s)
+        sb = b.update(np.array([s, 0.0]), 0.0, s, s, leader_clearance=clearance)
+        assert (sa.mode, sa.switched, sa.lam) == (sb.mode, sb.switched, sb.lam), s

@@ -94,6 +94,9 @@ class FormationSwitch:
         self._hold = hold_distance
         self._enabled = enabled and nf > 0
         self._reach = np.maximum(self.p_form, self.p_convoy)
+        # A slot lies |q| from the leader: none can be blocked while the leader
+        # is farther than max(|q| + clearance) from every obstacle surface.
+        self._slot_reach = float(np.max(np.abs(self.q_form) + self._clear)) if nf else 0.0
         self._last_blocked = np.full(nf, -np.inf)
         self.lam = 0.0
         self.mode = "formation"
@@ -124,7 +127,7 @@ class FormationSwitch:
         self._last_blocked = np.maximum(self._last_blocked, last)
 
     def update(self, leader_xy: np.ndarray, leader_phi: float, s: float,
-               sigma_ref: float) -> SwitchState:
+               sigma_ref: float, leader_clearance: float | None = None) -> SwitchState:
         """Advance one control step.
 
         Parameters
@@ -132,13 +135,18 @@ class FormationSwitch:
         leader_xy, leader_phi : the leader's current pose [m, rad].
         s : the leader's driven arc length [m].
         sigma_ref : the virtual leader's arc length along the planned path [m].
+        leader_clearance : optional distance from the leader's centre to the
+            nearest obstacle surface [m], if the caller has it: when it
+            exceeds every slot's offset plus its clearance no slot can be
+            blocked, and the per-slot check is skipped (same result).
         """
         switched = False
         if self._enabled:
-            n = np.array([np.sin(leader_phi), -np.cos(leader_phi)])
-            slots = leader_xy + self.q_form[:, None] * n
-            hit = _blocked(slots, self._clear, self._index)
-            self._last_blocked = np.where(hit, s, self._last_blocked)
+            if leader_clearance is None or leader_clearance <= self._slot_reach:
+                n = np.array([np.sin(leader_phi), -np.cos(leader_phi)])
+                slots = leader_xy + self.q_form[:, None] * n
+                hit = _blocked(slots, self._clear, self._index)
+                self._last_blocked = np.where(hit, s, self._last_blocked)
             j = int(np.searchsorted(self._plan_s, sigma_ref, side="left"))
             j = min(j, len(self._plan_s) - 1)
             ahead = len(self._plan_s) > 0 and self._plan_next[j] <= sigma_ref + self._lookahead
