@@ -16,9 +16,9 @@ Two gain presets are defined, selected by ``[control] preset``:
 ``"smooth"``
     The documented well-behaved alternative: a_v = 1/r (eq. (4) inverts
     eq. (1) exactly for the speed) and a_phi = 0.2·b/r = 0.5, so the heading
-    error of eq. (5) closes by 20 % per control period (time constant about
-    45 ms at Ts = 0.01 s, slower than the wheels' spin-up can follow only
-    when saturated). Everything else as the paper.
+    error of eq. (5) closes by 20 % per control period (a time constant of
+    about 45 ms at Ts = 0.01 s, which the wheels can follow without sitting
+    on their limits). Everything else as the paper.
 
 See README "Gain presets" for what each does on both plants, measured.
 """
