@@ -277,9 +277,9 @@ def draw_compare(robot_names: Sequence[str], t: np.ndarray,
     """Both plants' paths over the obstacles, and the same-step distance over time."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Circle
 
     from formation_mj.sinks import robot_color
+    from formation_mj.sinks.figures import draw_obstacles
 
     w, h = SIZE_PX
     fig = Figure(figsize=(w / DPI, h / DPI), dpi=DPI)
@@ -289,14 +289,7 @@ def draw_compare(robot_names: Sequence[str], t: np.ndarray,
     ax_d = fig.add_subplot(gs[1])
     m = metrics["mujoco"]
     fp = float(m["footprint_radius_m"])
-    for k, o in enumerate(m["obstacles"]):
-        cx, cy = o["center"]
-        ax.add_patch(Circle((cx, cy), o["radius"], facecolor="#8c5a40", edgecolor="#5a3a28",
-                            alpha=0.85, zorder=2))
-        ax.add_patch(Circle((cx, cy), o["radius"] + fp, fill=False, edgecolor="0.45",
-                            linestyle=":", linewidth=1.0, zorder=2))
-        ax.annotate(str(k + 1), (cx, cy), ha="center", va="center", color="white",
-                    fontsize=11, fontweight="bold", zorder=3)
+    draw_obstacles(ax, m, border=":", border_colour="0.45")
     h_t = float(t[1] - t[0]) if len(t) > 1 else 1.0
     for i, _name in enumerate(robot_names):
         col = tuple(c / 255.0 for c in robot_color(i))

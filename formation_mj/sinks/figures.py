@@ -156,6 +156,26 @@ def _shade_convoy(ax: Any, d: FigureData, label: bool) -> None:
                    label="convoy / ramp" if label and j == 0 else None)
 
 
+def draw_obstacles(ax: Any, metrics: dict[str, Any], border: str = "--",
+                   border_colour: str = "0.35") -> None:
+    """Obstacles of a run (from metrics.json) with their borders enlarged by the footprint.
+
+    Filled cylinders numbered 1.. as in the paper's Fig. 7, and the border
+    the robot's centre must stay outside of (radius + footprint radius).
+    """
+    from matplotlib.patches import Circle
+
+    fp = float(metrics["footprint_radius_m"])
+    for k, o in enumerate(metrics["obstacles"]):
+        cx, cy = o["center"]
+        ax.add_patch(Circle((cx, cy), o["radius"], facecolor="#8c5a40", edgecolor="#5a3a28",
+                            alpha=0.85, zorder=2))
+        ax.add_patch(Circle((cx, cy), o["radius"] + fp, fill=False, edgecolor=border_colour,
+                            linestyle=border, linewidth=1.0, zorder=2))
+        ax.annotate(str(k + 1), (cx, cy), ha="center", va="center", color="white",
+                    fontsize=11, fontweight="bold", zorder=3)
+
+
 def draw_trajectory(d: FigureData) -> Any:
     """Fig. 7: paths among the obstacles; returns the matplotlib Figure."""
     from matplotlib.figure import Figure
@@ -168,14 +188,7 @@ def draw_trajectory(d: FigureData) -> Any:
     ax = fig.add_subplot()
     m = d.metrics
     fp = float(m["footprint_radius_m"])
-    for k, o in enumerate(m["obstacles"]):
-        cx, cy = o["center"]
-        ax.add_patch(Circle((cx, cy), o["radius"], facecolor="#8c5a40", edgecolor="#5a3a28",
-                            alpha=0.85, zorder=2))
-        ax.add_patch(Circle((cx, cy), o["radius"] + fp, fill=False, edgecolor="0.35",
-                            linestyle="--", linewidth=1.0, zorder=2))
-        ax.annotate(str(k + 1), (cx, cy), ha="center", va="center", color="white",
-                    fontsize=11, fontweight="bold", zorder=3)
+    draw_obstacles(ax, m)
     s = d.series
     steps = len(d.t)
     h_t = float(d.t[1] - d.t[0]) if steps > 1 else 1.0
