@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+from numba import njit
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -18,6 +18,14 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     a = np.asarray(a, dtype=float)
     inside = (a > -np.pi) & (a <= np.pi)
     return np.where(inside, a, np.pi - np.mod(np.pi - a, 2.0 * np.pi))
+
+
+@njit(cache=True)
+def wrap1(a: float) -> float:
+    """:func:`wrap_angle` of one angle [rad], for compiled kernels (same arithmetic)."""
+    if -np.pi < a <= np.pi:
+        return a
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
 @dataclass(frozen=True)
@@ -43,6 +51,9 @@ class FleetGeometry:
         Cylinder axes in the plane [m].
     obstacle_radii : ndarray, shape (m,)
         Cylinder radii [m].
+    bumper_height : ndarray, shape (n,)
+        Height of each robot's bumper-cylinder centre above the floor [m]
+        (where the geometric overlap events of the ideal plant are placed).
     """
 
     robot_names: tuple[str, ...]
@@ -53,6 +64,7 @@ class FleetGeometry:
     obstacle_names: tuple[str, ...]
     obstacle_centers: np.ndarray
     obstacle_radii: np.ndarray
+    bumper_height: np.ndarray
 
     @property
     def n_robots(self) -> int:
@@ -68,58 +80,163 @@ class FleetGeometry:
         return self.robot_names + self.obstacle_names
 
 
+# -- spatial index -------------------------------------------------------------------------
+#
+# A uniform grid of square cells (a counting sort of the points) searched in
+# rings of cells around the query point. Exact: after the rings up to k - 1,
+# every point not yet visited lies at least (k - 1)·cell from the query, so its
+# gap is at least (k - 1)·cell - r_max - r_query, and the search stops as soon
+# as the best gap is strictly below that bound. Ties go to the lower index, as
+# an argmin over all points would. Building is O(m), a query O(1) on average
+# for points spread over the plane (the controllers' case), O(m) at worst.
+
+#: (x, y, r, r_max, x0, y0, cell, nx, ny, start, items, brute): the arrays of
+#: :func:`grid_tables`; ``brute`` scans every point (small sets are faster so).
+GridTables = tuple
+
+
+@njit(cache=True)
+def _cell_size(x: np.ndarray, y: np.ndarray, min_cell: float) -> float:
+    """Cell side [m]: about one point per cell, at least ``min_cell``, at most 4m + 16 cells."""
+    m = x.size
+    w = max(x.max() - x.min(), min_cell)
+    h = max(y.max() - y.min(), min_cell)
+    cell = max(min_cell, np.sqrt(w * h / m))
+    while (w / cell + 1.0) * (h / cell + 1.0) > 4.0 * m + 16.0:
+        cell *= 1.5
+    return cell
+
+
+@njit(cache=True)
+def _bucket(x: np.ndarray, y: np.ndarray, cell: float):
+    """Counting sort of the points into cells: (x0, y0, nx, ny, start, items).
+
+    The points of cell c = i·ny + j are ``items[start[c]:start[c + 1]]``, in
+    increasing index order.
+    """
+    m = x.size
+    x0, y0 = x.min(), y.min()
+    nx = int((x.max() - x0) / cell) + 1
+    ny = int((y.max() - y0) / cell) + 1
+    start = np.zeros(nx * ny + 1, np.int64)
+    cell_of = np.empty(m, np.int64)
+    for i in range(m):
+        c = int((x[i] - x0) / cell) * ny + int((y[i] - y0) / cell)
+        cell_of[i] = c
+        start[c + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    items = np.empty(m, np.int64)
+    for i in range(m):
+        c = cell_of[i]
+        items[fill[c]] = i
+        fill[c] += 1
+    return x0, y0, nx, ny, start, items
+
+
+@njit(cache=True)
+def grid_tables(x: np.ndarray, y: np.ndarray, r: np.ndarray, brute: bool,
+                min_cell: float = 0.0) -> GridTables:
+    """Index circles (centres x, y [m], radii r [m]) for :func:`nearest_by_gap`."""
+    m = x.size
+    r_max = r.max() if m else 0.0
+    if brute or m == 0:
+        return (x, y, r, r_max, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, np.int64),
+                np.arange(m), True)
+    cell = _cell_size(x, y, max(min_cell, 2.0 * r_max, 1e-9))
+    x0, y0, nx, ny, start, items = _bucket(x, y, cell)
+    return (x, y, r, r_max, x0, y0, cell, nx, ny, start, items, False)
+
+
+@njit(cache=True)
+def _scan(px: float, py: float, skip: int, rq: float, x: np.ndarray, y: np.ndarray,
+          r: np.ndarray, items: np.ndarray, lo: int, hi: int, best: float,
+          best_j: int) -> tuple[float, int]:
+    for t in range(lo, hi):
+        o = items[t]
+        if o == skip:
+            continue
+        g = np.hypot(x[o] - px, y[o] - py) - r[o] - rq
+        if g < best or (g == best and o < best_j):
+            best, best_j = g, o
+    return best, best_j
+
+
+@njit(cache=True)
+def nearest_by_gap(tables: GridTables, px: float, py: float, skip: int = -1,
+                   rq: float = 0.0) -> tuple[float, int]:
+    """Smallest gap |c_j - p| - r_j - rq [m] over circles j != skip, and its j.
+
+    (inf, -1) when there is none. ``rq`` is the query's own radius [m]
+    (0 for a point; a robot's footprint for robot-robot gaps, eq. 7).
+    """
+    x, y, r, r_max, x0, y0, cell, nx, ny, start, items, brute = tables
+    best, best_j = np.inf, -1
+    if brute:
+        return _scan(px, py, skip, rq, x, y, r, items, 0, items.size, best, best_j)
+    fi = min(max((px - x0) / cell, -1e9), 1e9)
+    fj = min(max((py - y0) / cell, -1e9), 1e9)
+    ci, cj = int(np.floor(fi)), int(np.floor(fj))
+    k0 = max(0, -ci, ci - (nx - 1), -cj, cj - (ny - 1))
+    k1 = max(ci, nx - 1 - ci, cj, ny - 1 - cj)
+    for k in range(k0, k1 + 1):
+        if best_j >= 0 and best < (k - 1) * cell - r_max - rq:
+            break
+        for i in range(max(ci - k, 0), min(ci + k, nx - 1) + 1):
+            if abs(i - ci) == k:  # a full column of the ring
+                for j in range(max(cj - k, 0), min(cj + k, ny - 1) + 1):
+                    c = i * ny + j
+                    best, best_j = _scan(px, py, skip, rq, x, y, r, items, start[c],
+                                         start[c + 1], best, best_j)
+            else:  # its top and bottom cells
+                for j in (cj - k, cj + k):
+                    if 0 <= j < ny:
+                        c = i * ny + j
+                        best, best_j = _scan(px, py, skip, rq, x, y, r, items, start[c],
+                                             start[c + 1], best, best_j)
+    return best, best_j
+
+
+@njit(cache=True)
+def _nearest_batch(tables: GridTables, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = xy.shape[0]
+    gap = np.empty(n)
+    idx = np.empty(n, np.int64)
+    for i in range(n):
+        gap[i], idx[i] = nearest_by_gap(tables, xy[i, 0], xy[i, 1])
+    return gap, idx
+
+
 class ObstacleIndex:
     """Exact nearest-by-gap and overlap queries against many circles.
 
-    A k-d tree over the centres gives the ``k`` nearest centres; the gap
-    d - r of an obstacle farther than the k-th centre is at least
-    d_k - r_max, so when the best of the k already beats that bound the
-    answer is exact, and the few rows where it does not are solved by brute
-    force. Below ``brute_limit`` obstacles plain broadcasting is faster.
+    A uniform grid (see :func:`nearest_by_gap`); at or below ``brute_limit``
+    circles every query scans them all, which is faster for a few.
 
     Parameters
     ----------
     centres : (m, 2) obstacle centres [m].
     radii : (m,) obstacle radii [m].
-    k : candidates per query point.
-    brute_limit : use broadcasting up to this many obstacles.
+    brute_limit : scan every circle up to this many.
     """
 
-    def __init__(self, centres: np.ndarray, radii: np.ndarray, k: int = 4,
-                 brute_limit: int = 24) -> None:
-        self.centres = np.asarray(centres, dtype=float).reshape(-1, 2)
-        self.radii = np.asarray(radii, dtype=float)
-        self._k = min(k, len(self.radii))
-        self._tree = cKDTree(self.centres) if len(self.radii) > brute_limit else None
-        self._rmax = float(self.radii.max()) if len(self.radii) else 0.0
-
-    def _brute(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d = self.centres[None, :, :] - xy[:, None, :]
-        gaps = np.hypot(d[..., 0], d[..., 1]) - self.radii
-        j = np.argmin(gaps, axis=1)
-        return gaps[np.arange(len(xy)), j], j
+    def __init__(self, centres: np.ndarray, radii: np.ndarray, brute_limit: int = 24) -> None:
+        self.centres = np.ascontiguousarray(np.asarray(centres, dtype=float).reshape(-1, 2))
+        self.radii = np.ascontiguousarray(np.asarray(radii, dtype=float))
+        self.tables: GridTables = grid_tables(
+            self.centres[:, 0].copy(), self.centres[:, 1].copy(), self.radii,
+            len(self.radii) <= brute_limit)
 
     def nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Smallest centre distance minus radius (p,) [m] and its obstacle index (p,)."""
-        if self._tree is None:
-            return self._brute(xy)
-        kth, idx = self._tree.query(xy, k=self._k)
-        kth = kth.reshape(len(xy), -1)[:, -1]
-        idx = idx.reshape(len(xy), -1)
-        # Same arithmetic as the brute-force path (hypot), so both agree bit for bit.
-        delta = self.centres[idx] - xy[:, None, :]
-        gaps = np.hypot(delta[..., 0], delta[..., 1]) - self.radii[idx]
-        c = np.argmin(gaps, axis=1)
-        rows = np.arange(len(xy))
-        best, j = gaps[rows, c], idx[rows, c]
-        unsure = np.flatnonzero(best > kth - self._rmax - 1e-12)
-        if unsure.size:
-            best[unsure], j[unsure] = self._brute(xy[unsure])
-        return best, j
+        """Smallest centre distance minus radius (p,) [m] and its obstacle index (p,).
+
+        (inf, -1) for every point when there are no obstacles.
+        """
+        xy = np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(-1, 2))
+        return _nearest_batch(self.tables, xy)
 
     def blocked(self, xy: np.ndarray, clearance: np.ndarray) -> np.ndarray:
         """True where a point (p, 2) lies within clearance (p,) of an obstacle surface."""
-        if len(self.radii) == 0:
-            return np.zeros(len(xy), dtype=bool)
         gap, _ = self.nearest(xy)
         return gap < clearance

@@ -409,7 +409,8 @@ def fleet_geometry(
         ``half_track`` b [m] = half the y distance between the wheel bodies,
         ``footprint_radius`` [m] = ``geom_size[0]`` of ``{name}/bumper``,
         ``wheel_speed_max`` [rad/s] = upper ``actuator_ctrlrange``,
-        obstacle centres [m] = body + geom position, radii [m] = ``geom_size[0]``.
+        obstacle centres [m] = body + geom position, radii [m] = ``geom_size[0]``,
+        ``bumper_height`` [m] = z of ``{name}/bumper`` at ``qpos0``.
 
     Raises
     ------
@@ -439,6 +440,9 @@ def fleet_geometry(
         if not (np.allclose(ranges[:, 0], -ranges[:, 1]) and np.isclose(*ranges[:, 1])):
             raise ValueError(f"{r}: wheel ctrlranges must be symmetric and equal, got {ranges}")
         wmax[i] = ranges[0, 1]
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)  # at qpos0; the planar joints keep z
+    bumper_z = np.array([data.geom_xpos[model.geom(f"{r}/bumper").id, 2] for r in robots])
     m = len(obstacles)
     centers = np.empty((m, 2))
     obstacle_radii = np.empty(m)
@@ -456,4 +460,5 @@ def fleet_geometry(
         obstacle_names=obstacles,
         obstacle_centers=centers,
         obstacle_radii=obstacle_radii,
+        bumper_height=bumper_z,
     )

@@ -1,4 +1,4 @@
-"""Inputs of eqs. (6)-(7): gaps, bearings, closing velocity; the k-d tree is exact."""
+"""Inputs of eqs. (6)-(7): gaps, bearings, closing velocity; the grid index is exact."""
 
 import numpy as np
 import pytest
@@ -40,7 +40,7 @@ def test_robot_gap_bearing_and_closing_velocity():
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_kdtree_index_equals_brute_force(seed):
+def test_grid_index_equals_brute_force(seed):
     rng = np.random.default_rng(seed)
     centres = rng.uniform(-20, 20, (300, 2))
     radii = rng.uniform(0.05, 1.5, 300)

@@ -18,9 +18,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from formation_mj.geometry import ObstacleIndex
-from formation_mj.geometry import wrap_angle as wrap
+from formation_mj.geometry import (
+    GridTables,
+    ObstacleIndex,
+    grid_tables,
+    nearest_by_gap,
+    wrap1,
+)
 
 
 @dataclass(frozen=True)
@@ -32,8 +38,6 @@ class Nearest:
     gap : (n,) footprint-to-object gap [m]; inf when there is none.
     bearing : (n,) bearing in the robot frame [rad], > 0 = on the left.
     index : (n,) index of the object, -1 when there is none.
-    (``nearest_obstacle`` takes an optional :class:`ObstacleIndex` built
-    once per scene; without it the query is brute force.)
     closing_velocity : (n,) -d gap/dt [m/s] (robots only; zeros for obstacles).
     """
 
@@ -47,6 +51,50 @@ def _empty(n: int) -> Nearest:
     return Nearest(np.full(n, np.inf), np.zeros(n), np.full(n, -1), np.zeros(n))
 
 
+@njit(cache=True)
+def nearest_obstacles_into(pose: np.ndarray, footprint: np.ndarray, tables: GridTables,
+                           gap: np.ndarray, bearing: np.ndarray, index: np.ndarray) -> None:
+    """Eq. (6) for every robot, written into ``gap``, ``bearing``, ``index`` (n,).
+
+    ``tables`` is :attr:`ObstacleIndex.tables` (every obstacle); no obstacle
+    gives (inf, 0, -1).
+    """
+    cx, cy = tables[0], tables[1]
+    for i in range(pose.shape[0]):
+        g, j = nearest_by_gap(tables, pose[i, 0], pose[i, 1])
+        index[i] = j
+        if j < 0:
+            gap[i], bearing[i] = np.inf, 0.0
+            continue
+        gap[i] = g - footprint[i]
+        bearing[i] = wrap1(np.arctan2(cy[j] - pose[i, 1], cx[j] - pose[i, 0]) - pose[i, 2])
+
+
+@njit(cache=True)
+def nearest_robots_into(pose: np.ndarray, velocity: np.ndarray, footprint: np.ndarray,
+                        gap: np.ndarray, bearing: np.ndarray, index: np.ndarray,
+                        closing: np.ndarray, brute_limit: int = 32) -> None:
+    """Eq. (7) for every robot, written into ``gap``, ``bearing``, ``index``, ``closing`` (n,).
+
+    Up to ``brute_limit`` robots every pair is checked; above, the robots are
+    bucketed into a grid every call (O(n), :func:`~formation_mj.geometry.nearest_by_gap`).
+    """
+    n = pose.shape[0]
+    if n < 2:
+        gap[:], bearing[:], index[:], closing[:] = np.inf, 0.0, -1, 0.0
+        return
+    x, y = pose[:, 0].copy(), pose[:, 1].copy()
+    tables = grid_tables(x, y, footprint, n <= brute_limit, 0.0)
+    for i in range(n):
+        g, j = nearest_by_gap(tables, x[i], y[i], i, footprint[i])
+        dx, dy = x[j] - x[i], y[j] - y[i]
+        dn = max(np.hypot(dx, dy), 1e-12)
+        gap[i], index[i] = g, j
+        closing[i] = -(dx * (velocity[j, 0] - velocity[i, 0])
+                       + dy * (velocity[j, 1] - velocity[i, 1])) / dn
+        bearing[i] = wrap1(np.arctan2(dy, dx) - pose[i, 2])
+
+
 def nearest_obstacle(pose: np.ndarray, footprint: np.ndarray, centres: np.ndarray,
                      radii: np.ndarray, index: ObstacleIndex | None = None) -> Nearest:
     """Nearest obstacle by gap, for every robot (eq. 6).
@@ -57,16 +105,16 @@ def nearest_obstacle(pose: np.ndarray, footprint: np.ndarray, centres: np.ndarra
     footprint : (n,) footprint radius [m].
     centres : (m, 2) obstacle centres [m].
     radii : (m,) obstacle radii [m].
+    index : the scene's :class:`ObstacleIndex`, built once (else built here).
     """
     n = pose.shape[0]
-    if len(radii) == 0:
-        return _empty(n)
     if index is None:
-        index = ObstacleIndex(centres, radii, brute_limit=len(radii))
-    gap, j = index.nearest(pose[:, :2])
-    d = centres[j] - pose[:, :2]
-    bearing = wrap(np.arctan2(d[:, 1], d[:, 0]) - pose[:, 2])
-    return Nearest(gap - footprint, bearing, j, np.zeros(n))
+        index = ObstacleIndex(centres, radii)
+    out = Nearest(np.empty(n), np.empty(n), np.empty(n, np.int64), np.zeros(n))
+    nearest_obstacles_into(np.ascontiguousarray(pose, dtype=float),
+                           np.asarray(footprint, dtype=float), index.tables,
+                           out.gap, out.bearing, out.index)
+    return out
 
 
 def nearest_robot(pose: np.ndarray, velocity: np.ndarray, footprint: np.ndarray) -> Nearest:
@@ -79,20 +127,12 @@ def nearest_robot(pose: np.ndarray, velocity: np.ndarray, footprint: np.ndarray)
     footprint : (n,) footprint radius [m].
     """
     n = pose.shape[0]
-    if n < 2:
-        return _empty(n)
-    delta = pose[None, :, :2] - pose[:, None, :2]
-    dist = np.hypot(delta[..., 0], delta[..., 1])
-    gaps = dist - footprint[:, None] - footprint[None, :]
-    np.fill_diagonal(gaps, np.inf)
-    j = np.argmin(gaps, axis=1)
-    rows = np.arange(n)
-    d = delta[rows, j]
-    dn = np.maximum(dist[rows, j], 1e-12)
-    dv = velocity[j] - velocity
-    closing = -np.einsum("ij,ij->i", d, dv) / dn
-    bearing = wrap(np.arctan2(d[:, 1], d[:, 0]) - pose[:, 2])
-    return Nearest(gaps[rows, j], bearing, j, closing)
+    out = Nearest(np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n))
+    nearest_robots_into(np.ascontiguousarray(pose, dtype=float),
+                        np.ascontiguousarray(velocity, dtype=float),
+                        np.asarray(footprint, dtype=float),
+                        out.gap, out.bearing, out.index, out.closing_velocity)
+    return out
 
 
 def all_gaps_min(pose: np.ndarray, footprint: np.ndarray) -> float:
