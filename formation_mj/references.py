@@ -19,8 +19,75 @@ control period.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from formation_mj.geometry import wrap_angle as wrap
+from formation_mj.geometry import wrap1
+
+
+@njit(cache=True)
+def path_append(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, count: np.ndarray,
+                x: float, y: float, heading: float, min_step: float) -> None:
+    """Add a leader pose (x, y [m], φ [rad]) to the stored path (see :class:`LeaderPath`).
+
+    ``count[0]`` samples are stored; a pose within ``min_step`` [m] of the
+    last sample only updates its heading (turning in place).
+    """
+    i = count[0] - 1
+    step = np.hypot(x - xy[i, 0], y - xy[i, 1])
+    turned = phi[i] + wrap1(heading - phi[i])
+    if step < min_step:
+        phi[i] = turned
+        return
+    if count[0] >= s.size:
+        raise RuntimeError("LeaderPath capacity exceeded")
+    j = i + 1
+    s[j] = s[i] + step
+    xy[j, 0], xy[j, 1] = x, y
+    phi[j] = turned
+    count[0] = j + 1
+
+
+@njit(cache=True)
+def path_sample_one(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, n: int, heading0_x: float,
+                    heading0_y: float, at: float) -> tuple[float, float, float]:
+    """Position x, y [m] and heading [rad] of the stored path at arc length ``at`` [m].
+
+    Linear interpolation between samples exactly as ``np.interp`` does it;
+    before s = 0 the straight extension along the initial heading.
+    """
+    if at < 0.0:
+        return xy[0, 0] + at * heading0_x, xy[0, 1] + at * heading0_y, phi[0]
+    if n == 1 or at <= s[0]:
+        return xy[0, 0], xy[0, 1], phi[0]
+    last = n - 1
+    if at >= s[last]:
+        return xy[last, 0], xy[last, 1], phi[last]
+    j = np.searchsorted(s[:n], at, side="right") - 1  # s[j] <= at < s[j + 1]
+    if s[j] == at:
+        return xy[j, 0], xy[j, 1], phi[j]
+    ds = s[j + 1] - s[j]
+    dx = at - s[j]
+    return ((xy[j + 1, 0] - xy[j, 0]) / ds * dx + xy[j, 0],
+            (xy[j + 1, 1] - xy[j, 1]) / ds * dx + xy[j, 1],
+            (phi[j + 1] - phi[j]) / ds * dx + phi[j])
+
+
+@njit(cache=True)
+def slot_pose_one(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, n: int, heading0_x: float,
+                  heading0_y: float, s_now: float, p: float,
+                  q: float) -> tuple[float, float, float]:
+    """Eq. (2) for one slot (p, q) [m]: desired x, y [m] and heading [rad]."""
+    x, y, h = path_sample_one(s, xy, phi, n, heading0_x, heading0_y, s_now - p)
+    return x + q * np.sin(h), y - q * np.cos(h), h
+
+
+@njit(cache=True)
+def _slots(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, n: int, heading0_x: float,
+           heading0_y: float, s_now: float, p: np.ndarray, q: np.ndarray,
+           out_xy: np.ndarray, out_phi: np.ndarray) -> None:
+    for i in range(p.size):
+        out_xy[i, 0], out_xy[i, 1], out_phi[i] = slot_pose_one(
+            s, xy, phi, n, heading0_x, heading0_y, s_now, p[i], q[i])
 
 
 class LeaderPath:
@@ -28,7 +95,9 @@ class LeaderPath:
 
     Preallocated for ``capacity`` samples; a sample is appended only when the
     leader has moved (so ``s`` stays strictly increasing), the heading is
-    stored unwrapped so it interpolates continuously.
+    stored unwrapped so it interpolates continuously. The arrays are public
+    so the compiled control step (:mod:`formation_mj.control.step`) appends
+    and samples them with :func:`path_append` and :func:`slot_pose_one`.
 
     Parameters
     ----------
@@ -38,61 +107,41 @@ class LeaderPath:
     """
 
     def __init__(self, start: np.ndarray, capacity: int, min_step: float = 1e-6) -> None:
-        self._s = np.empty(capacity + 1)
-        self._xy = np.empty((capacity + 1, 2))
-        self._phi = np.empty(capacity + 1)
-        self._s[0] = 0.0
-        self._xy[0] = start[:2]
-        self._phi[0] = start[2]
-        self._n = 1
-        self._min_step = min_step
-        self._heading0 = np.array([np.cos(start[2]), np.sin(start[2])])
+        self.s = np.empty(capacity + 1)
+        self.xy = np.empty((capacity + 1, 2))
+        self.phi = np.empty(capacity + 1)
+        self.s[0] = 0.0
+        self.xy[0] = start[:2]
+        self.phi[0] = start[2]
+        self.count = np.ones(1, dtype=np.int64)
+        self.min_step = float(min_step)
+        self.heading0 = np.array([np.cos(start[2]), np.sin(start[2])])
 
     @property
     def length(self) -> float:
         """Driven arc length s [m]."""
-        return float(self._s[self._n - 1])
+        return float(self.s[self.count[0] - 1])
 
     @property
     def pose(self) -> np.ndarray:
         """Last stored pose (x, y, φ unwrapped)."""
-        i = self._n - 1
-        return np.array([self._xy[i, 0], self._xy[i, 1], self._phi[i]])
+        i = self.count[0] - 1
+        return np.array([self.xy[i, 0], self.xy[i, 1], self.phi[i]])
 
     def append(self, pose: np.ndarray) -> None:
         """Add the leader's pose (3,) if it moved by at least ``min_step``."""
-        i = self._n - 1
-        step = float(np.hypot(pose[0] - self._xy[i, 0], pose[1] - self._xy[i, 1]))
-        if step < self._min_step:
-            # Turning in place: keep the newest heading at the same s.
-            self._phi[i] = self._phi[i] + float(wrap(pose[2] - self._phi[i]))
-            return
-        if self._n >= len(self._s):
-            raise RuntimeError("LeaderPath capacity exceeded")
-        self._s[self._n] = self._s[i] + step
-        self._xy[self._n] = pose[:2]
-        self._phi[self._n] = self._phi[i] + float(wrap(pose[2] - self._phi[i]))
-        self._n += 1
+        path_append(self.s, self.xy, self.phi, self.count, float(pose[0]), float(pose[1]),
+                    float(pose[2]), self.min_step)
 
     def sample(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position (k, 2) [m] and heading (k,) [rad] at arc lengths ``s`` (k,) [m]."""
         s = np.asarray(s, dtype=float)
-        n = self._n
-        ss = self._s[:n]
-        if n == 1:
-            x = np.full_like(s, self._xy[0, 0])
-            y = np.full_like(s, self._xy[0, 1])
-            phi = np.full_like(s, self._phi[0])
-        else:
-            x = np.interp(s, ss, self._xy[:n, 0])
-            y = np.interp(s, ss, self._xy[:n, 1])
-            phi = np.interp(s, ss, self._phi[:n])
-        back = s < 0.0
-        if np.any(back):
-            x = np.where(back, self._xy[0, 0] + s * self._heading0[0], x)
-            y = np.where(back, self._xy[0, 1] + s * self._heading0[1], y)
-            phi = np.where(back, self._phi[0], phi)
-        return np.stack([x, y], axis=-1), phi
+        shape = s.shape
+        flat = s.reshape(-1)
+        xy, phi = np.empty((flat.size, 2)), np.empty(flat.size)
+        _slots(self.s, self.xy, self.phi, int(self.count[0]), self.heading0[0],
+               self.heading0[1], 0.0, -flat, np.zeros(flat.size), xy, phi)
+        return xy.reshape(*shape, 2), phi.reshape(shape)
 
 
 def slot_poses(path: LeaderPath, p: np.ndarray, q: np.ndarray,
@@ -101,7 +150,10 @@ def slot_poses(path: LeaderPath, p: np.ndarray, q: np.ndarray,
 
     ``s`` is the leader's arc length to measure p back from (default: now).
     """
-    s_now = path.length if s is None else s
-    xy, phi = path.sample(s_now - p)
-    normal_right = np.stack([np.sin(phi), -np.cos(phi)], axis=-1)
-    return xy + q[:, None] * normal_right, phi
+    s_now = path.length if s is None else float(s)
+    p = np.ascontiguousarray(p, dtype=float)
+    q = np.ascontiguousarray(np.broadcast_to(np.asarray(q, dtype=float), p.shape))
+    xy, phi = np.empty((p.size, 2)), np.empty(p.size)
+    _slots(path.s, path.xy, path.phi, int(path.count[0]), path.heading0[0],
+           path.heading0[1], s_now, p, q, xy, phi)
+    return xy, phi

@@ -30,8 +30,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from formation_mj.geometry import ObstacleIndex
+from formation_mj.geometry import GridTables, ObstacleIndex, nearest_by_gap
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,65 @@ def _blocked(points: np.ndarray, clearance: np.ndarray, index: ObstacleIndex) ->
     shape = points.shape[:-1]
     flat = index.blocked(points.reshape(-1, 2), np.broadcast_to(clearance, shape).reshape(-1))
     return flat.reshape(shape)
+
+
+#: ``FormationSwitch.state`` slots: blend λ, target mode (0 formation, 1 convoy),
+#: the leader's arc length at the previous step [m].
+LAM, MODE, S_PREV = 0, 1, 2
+
+
+@njit(cache=True)
+def switch_update(leader_x: float, leader_y: float, leader_phi: float, s: float,
+                  sigma_ref: float, leader_clearance: float, p_form: np.ndarray,
+                  q_form: np.ndarray, p_convoy: np.ndarray, clear: np.ndarray,
+                  reach: np.ndarray, slot_reach: float, tables: GridTables,
+                  plan_s: np.ndarray, plan_next: np.ndarray, ramp: float, lookahead: float,
+                  hold: float, enabled: bool, last_blocked: np.ndarray, state: np.ndarray,
+                  p_out: np.ndarray, q_out: np.ndarray) -> bool:
+    """One step of :meth:`FormationSwitch.update` on its arrays; True if the mode switched.
+
+    ``last_blocked`` (nf,) and ``state`` (:data:`LAM`, :data:`MODE`,
+    :data:`S_PREV`) are updated in place; the slots (p, q) [m] are written to
+    ``p_out``, ``q_out``. ``leader_clearance`` = -inf always checks the slots.
+    """
+    switched = False
+    nf = p_form.size
+    if enabled:
+        if leader_clearance <= slot_reach:
+            n_x, n_y = np.sin(leader_phi), -np.cos(leader_phi)
+            for i in range(nf):
+                gap, _ = nearest_by_gap(tables, leader_x + q_form[i] * n_x,
+                                        leader_y + q_form[i] * n_y)
+                if gap < clear[i]:
+                    last_blocked[i] = s
+        m = plan_s.size
+        ahead = False
+        if m > 0:
+            j = min(np.searchsorted(plan_s, sigma_ref, side="left"), m - 1)
+            ahead = plan_next[j] <= sigma_ref + lookahead
+        behind = False
+        for i in range(nf):
+            if last_blocked[i] >= s - p_form[i]:
+                behind = True
+        if state[MODE] == 0.0 and (ahead or behind):
+            state[MODE], switched = 1.0, True
+        elif state[MODE] == 1.0 and not ahead:
+            clear_all = True
+            for i in range(nf):
+                if not last_blocked[i] < s - reach[i] - hold:
+                    clear_all = False
+            if clear_all:
+                state[MODE], switched = 0.0, True
+        step = max(s - state[S_PREV], 0.0) / ramp
+        target = state[MODE]
+        lam = state[LAM]
+        state[LAM] = min(lam + step, target) if target > lam else max(lam - step, target)
+    state[S_PREV] = s
+    lam = state[LAM]
+    for i in range(nf):
+        p_out[i] = (1.0 - lam) * p_form[i] + lam * p_convoy[i]
+        q_out[i] = (1.0 - lam) * q_form[i]
+    return switched
 
 
 class FormationSwitch:
@@ -87,44 +147,43 @@ class FormationSwitch:
         rank = np.empty(nf)
         rank[order] = np.arange(1, nf + 1)
         self.p_convoy = rank * convoy_spacing
-        self._clear = np.asarray(footprint, dtype=float) + margin
-        self._index = ObstacleIndex(centres, radii)
-        self._ramp = ramp_distance
-        self._lookahead = lookahead
-        self._hold = hold_distance
-        self._enabled = enabled and nf > 0
-        self._reach = np.maximum(self.p_form, self.p_convoy)
+        self.clear = np.asarray(footprint, dtype=float) + margin
+        self.index = ObstacleIndex(centres, radii)
+        self.ramp = float(ramp_distance)
+        self.lookahead = float(lookahead)
+        self.hold = float(hold_distance)
+        self.enabled = bool(enabled and nf > 0)
+        self.reach = np.maximum(self.p_form, self.p_convoy)
         # A slot lies |q| from the leader: none can be blocked while the leader
         # is farther than max(|q| + clearance) from every obstacle surface.
-        self._slot_reach = float(np.max(np.abs(self.q_form) + self._clear)) if nf else 0.0
-        self._last_blocked = np.full(nf, -np.inf)
-        self.lam = 0.0
-        self.mode = "formation"
-        self._s_prev = 0.0
+        self.slot_reach = float(np.max(np.abs(self.q_form) + self.clear)) if nf else 0.0
+        self.last_blocked = np.full(nf, -np.inf)
+        #: [λ, mode (0 formation, 1 convoy), previous s [m]] (see :func:`switch_update`).
+        self.state = np.zeros(3)
         # Planned path: for every planned sample j, the next arc length
         # sigma >= plan_s[j] at which some follower's formation slot is blocked.
-        self._plan_s = np.asarray(plan_s, dtype=float)
-        if self._enabled and len(self._plan_s):
+        self.plan_s = np.asarray(plan_s, dtype=float)
+        if self.enabled and len(self.plan_s):
             normal = np.stack([np.sin(plan_heading), -np.cos(plan_heading)], axis=-1)
             slots = plan_xy[None, :, :] + self.q_form[:, None, None] * normal[None]
-            hit = np.any(_blocked(slots, self._clear[:, None], self._index), axis=0)
-            nxt = np.where(hit, self._plan_s, np.inf)
-            self._plan_next = np.minimum.accumulate(nxt[::-1])[::-1]
+            hit = np.any(_blocked(slots, self.clear[:, None], self.index), axis=0)
+            nxt = np.where(hit, self.plan_s, np.inf)
+            self.plan_next = np.ascontiguousarray(np.minimum.accumulate(nxt[::-1])[::-1])
         else:
-            self._plan_next = np.full(len(self._plan_s), np.inf)
+            self.plan_next = np.full(len(self.plan_s), np.inf)
 
     def check_start(self, start_xy: np.ndarray, start_phi: float) -> None:
         """Check the slots behind the start (the backward-extended path)."""
-        if not self._enabled:
+        if not self.enabled:
             return
         h = np.array([np.cos(start_phi), np.sin(start_phi)])
         n = np.array([np.sin(start_phi), -np.cos(start_phi)])
-        sig = np.linspace(-float(self._reach.max()), 0.0, 41)
+        sig = np.linspace(-float(self.reach.max()), 0.0, 41)
         pts = start_xy + sig[:, None] * h
         slots = pts[None, :, :] + self.q_form[:, None, None] * n
-        hit = _blocked(slots, self._clear[:, None], self._index)
+        hit = _blocked(slots, self.clear[:, None], self.index)
         last = np.where(hit, sig[None, :], -np.inf).max(axis=1)
-        self._last_blocked = np.maximum(self._last_blocked, last)
+        np.maximum(self.last_blocked, last, out=self.last_blocked)
 
     def update(self, leader_xy: np.ndarray, leader_phi: float, s: float,
                sigma_ref: float, leader_clearance: float | None = None) -> SwitchState:
@@ -140,28 +199,27 @@ class FormationSwitch:
             exceeds every slot's offset plus its clearance no slot can be
             blocked, and the per-slot check is skipped (same result).
         """
-        switched = False
-        if self._enabled:
-            if leader_clearance is None or leader_clearance <= self._slot_reach:
-                n = np.array([np.sin(leader_phi), -np.cos(leader_phi)])
-                slots = leader_xy + self.q_form[:, None] * n
-                hit = _blocked(slots, self._clear, self._index)
-                self._last_blocked = np.where(hit, s, self._last_blocked)
-            j = int(np.searchsorted(self._plan_s, sigma_ref, side="left"))
-            j = min(j, len(self._plan_s) - 1)
-            ahead = len(self._plan_s) > 0 and self._plan_next[j] <= sigma_ref + self._lookahead
-            behind = bool(np.any(self._last_blocked >= s - self.p_form))
-            if self.mode == "formation" and (ahead or behind):
-                self.mode, switched = "convoy", True
-            elif self.mode == "convoy" and not ahead and bool(
-                    np.all(self._last_blocked < s - self._reach - self._hold)):
-                self.mode, switched = "formation", True
-            step = max(s - self._s_prev, 0.0) / self._ramp
-            target = 1.0 if self.mode == "convoy" else 0.0
-            self.lam = min(self.lam + step, target) if target > self.lam else max(
-                self.lam - step, target)
-        self._s_prev = s
-        lam = self.lam
-        p = (1.0 - lam) * self.p_form + lam * self.p_convoy
-        q = (1.0 - lam) * self.q_form
-        return SwitchState(p, q, lam, self.mode, switched)
+        p, q = np.empty_like(self.p_form), np.empty_like(self.q_form)
+        switched = switch_update(
+            float(leader_xy[0]), float(leader_xy[1]), float(leader_phi), float(s),
+            float(sigma_ref), -np.inf if leader_clearance is None else float(leader_clearance),
+            self.p_form, self.q_form, self.p_convoy, self.clear, self.reach, self.slot_reach,
+            self.index.tables, self.plan_s, self.plan_next, self.ramp, self.lookahead,
+            self.hold, self.enabled, self.last_blocked, self.state, p, q)
+        return SwitchState(p, q, self.lam, self.mode, switched)
+
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`switch_update` from ``p_form`` to ``state`` (live arrays)."""
+        return (self.p_form, self.q_form, self.p_convoy, self.clear, self.reach,
+                self.slot_reach, self.index.tables, self.plan_s, self.plan_next, self.ramp,
+                self.lookahead, self.hold, self.enabled, self.last_blocked, self.state)
+
+    @property
+    def lam(self) -> float:
+        """Blend λ ∈ [0, 1], 0 = formation, 1 = convoy."""
+        return float(self.state[LAM])
+
+    @property
+    def mode(self) -> str:
+        """The target shape, "formation" or "convoy"."""
+        return "convoy" if self.state[MODE] else "formation"

@@ -24,8 +24,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from formation_mj.geometry import wrap_angle as wrap
+from formation_mj.geometry import wrap1
 
 
 @dataclass(frozen=True)
@@ -51,16 +52,70 @@ class TTCOutput:
     dead_zone: np.ndarray
 
 
+@njit(cache=True)
+def dead_zone_one(v_x: float, v_y: float, d0: float, k: float) -> float:
+    """Dead-zone size d = min(d0, d0/(k|v*|)) [m] (eq. 3) for v* = (v_x, v_y) [m/s]."""
+    return d0 / max(1.0, k * np.hypot(v_x, v_y))
+
+
+@njit(cache=True)
+def ttc_one(x: float, y: float, phi: float, ref_x: float, ref_y: float, ref_phi: float,
+            v_x: float, v_y: float, ei_x: float, ei_y: float, kp: float, ti: float,
+            k: float, d0: float, a_v: float, a_phi: float,
+            ts: float) -> tuple[float, float, float, float, bool, float, float, float, float]:
+    """The TTC (eqs. 3-5) for one robot; the arguments as for :func:`ttc`, per robot.
+
+    Returns (ω_Lt, ω_Dt [rad/s], e_z x, y [m], active, v_z x, y [m/s], Δφ_z
+    [rad/s], d [m]).
+    """
+    e_x, e_y = ref_x - x, ref_y - y
+    e_norm = np.hypot(e_x, e_y)
+    d = dead_zone_one(v_x, v_y, d0, k)
+    active = e_norm > d
+    if active:
+        scale = kp * (1.0 - d / e_norm)
+        vz_x = v_x + scale * (e_x + ei_x / ti)
+        vz_y = v_y + scale * (e_y + ei_y / ti)
+        target = np.arctan2(vz_y, vz_x)
+    else:
+        vz_x, vz_y, target = v_x, v_y, ref_phi
+    speed = np.hypot(vz_x, vz_y)
+    dphi = wrap1(target - phi) / ts
+    return (a_v * speed - a_phi * dphi, a_v * speed + a_phi * dphi, e_x, e_y, active,
+            vz_x, vz_y, dphi, d)
+
+
+@njit(cache=True)
+def _ttc_batch(pose: np.ndarray, ref_xy: np.ndarray, ref_phi: np.ndarray,
+               v_ref: np.ndarray, e_int: np.ndarray, kp: np.ndarray, ti: np.ndarray,
+               k: np.ndarray, d0: np.ndarray, a_v: np.ndarray, a_phi: np.ndarray, ts: float,
+               w: np.ndarray, err: np.ndarray, active: np.ndarray, v_z: np.ndarray,
+               dphi: np.ndarray, dz: np.ndarray) -> None:
+    for i in range(pose.shape[0]):
+        (w[i, 0], w[i, 1], err[i, 0], err[i, 1], active[i], v_z[i, 0], v_z[i, 1], dphi[i],
+         dz[i]) = ttc_one(pose[i, 0], pose[i, 1], pose[i, 2], ref_xy[i, 0], ref_xy[i, 1],
+                          ref_phi[i], v_ref[i, 0], v_ref[i, 1], e_int[i, 0], e_int[i, 1],
+                          kp[i], ti[i], k[i], d0[i], a_v[i], a_phi[i], ts)
+
+
+def _rows(n: int, *arrays: np.ndarray) -> list[np.ndarray]:
+    """Per-robot float arrays of length n (scalars broadcast), C-contiguous."""
+    return [np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+            for a in arrays]
+
+
 def dead_zone(v_ref: np.ndarray, d0: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Dead-zone size d = min(d0, d0/(k|v*|)) [m] (eq. 3) for v_ref (n, 2) [m/s]."""
-    speed = np.hypot(v_ref[:, 0], v_ref[:, 1])
-    return d0 / np.maximum(1.0, k * speed)
+    v_ref = np.asarray(v_ref, dtype=float)
+    d0, k = _rows(v_ref.shape[0], d0, k)
+    return np.array([dead_zone_one(v[0], v[1], a, b) for v, a, b in zip(v_ref, d0, k,
+                                                                      strict=True)])
 
 
 def ttc(pose: np.ndarray, ref_xy: np.ndarray, ref_phi: np.ndarray, v_ref: np.ndarray,
         e_int: np.ndarray, kp: np.ndarray, ti: np.ndarray, k: np.ndarray, d0: np.ndarray,
         a_v: np.ndarray, a_phi: np.ndarray, ts: float) -> TTCOutput:
-    """Evaluate the TTC (eqs. 3-5) for all robots at once.
+    """Evaluate the TTC (eqs. 3-5) for all robots at once (:func:`ttc_one` per robot).
 
     Parameters
     ----------
@@ -72,20 +127,17 @@ def ttc(pose: np.ndarray, ref_xy: np.ndarray, ref_phi: np.ndarray, v_ref: np.nda
     kp, ti, k, d0, a_v, a_phi : (n,) gains (see :class:`formation_mj.params.LeaderGains`).
     ts : sampling time Ts [s] of eq. (5).
     """
-    e = ref_xy - pose[:, :2]
-    e_norm = np.hypot(e[:, 0], e[:, 1])
-    d = dead_zone(v_ref, d0, k)
-    active = e_norm > d
-    scale = np.where(active, kp * (1.0 - d / np.where(active, e_norm, 1.0)), 0.0)
-    dv = scale[:, None] * (e + e_int / ti[:, None])
-    v_z = v_ref + dv
-    speed = np.hypot(v_z[:, 0], v_z[:, 1])
-    phi_z = np.arctan2(v_z[:, 1], v_z[:, 0])
-    target = np.where(active, phi_z, ref_phi)
-    dphi = wrap(target - pose[:, 2]) / ts
-    w_l = a_v * speed - a_phi * dphi
-    w_r = a_v * speed + a_phi * dphi
-    return TTCOutput(w_l, w_r, e, active, v_z, dphi, d)
+    pose = np.ascontiguousarray(pose, dtype=float)
+    n = pose.shape[0]
+    args = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), shape))
+            for a, shape in ((ref_xy, (n, 2)), (v_ref, (n, 2)), (e_int, (n, 2)))]
+    gains = _rows(n, ref_phi, kp, ti, k, d0, a_v, a_phi)
+    w, err, v_z = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    active = np.empty(n, dtype=bool)
+    dphi, dz = np.empty(n), np.empty(n)
+    _ttc_batch(pose, args[0], gains[0], args[1], args[2], *gains[1:], float(ts),
+               w, err, active, v_z, dphi, dz)
+    return TTCOutput(w[:, 0], w[:, 1], err, active, v_z, dphi, dz)
 
 
 def integrate_error(e_int: np.ndarray, out: TTCOutput, saturated: np.ndarray,
@@ -103,12 +155,24 @@ def integrate_error(e_int: np.ndarray, out: TTCOutput, saturated: np.ndarray,
     return e_int + np.where(grow[:, None], out.error * dt, 0.0)
 
 
+@njit(cache=True)
+def scheduled_kp_one(d_min: float, kp_min: float, kp_max: float, d_c1: float,
+                     d_c2: float) -> float:
+    """A follower's distance-scheduled Kp [1/s], eq. (11), d_min = min(d_TO, d_TV) [m]."""
+    frac = min(max((d_min - d_c1) / (d_c2 - d_c1), 0.0), 1.0)
+    return kp_max + (kp_min - kp_max) * frac
+
+
 def scheduled_kp(d_min: np.ndarray, kp_min: np.ndarray, kp_max: np.ndarray,
                  d_c1: np.ndarray, d_c2: np.ndarray) -> np.ndarray:
-    """Followers' distance-scheduled Kp, eq. (11).
+    """Followers' distance-scheduled Kp, eq. (11) (:func:`scheduled_kp_one` per robot).
 
     Kp = Kp_max for d_min <= d_c1, Kp_min for d_min >= d_c2 and linear in
     between, d_min = min(d_TO, d_TV) [m].
     """
-    frac = np.clip((d_min - d_c1) / (d_c2 - d_c1), 0.0, 1.0)
-    return kp_max + (kp_min - kp_max) * frac
+    d_min = np.asarray(d_min, dtype=float)
+    rows = np.broadcast_arrays(d_min, *(np.asarray(a, dtype=float)
+                                        for a in (kp_min, kp_max, d_c1, d_c2)))
+    flat = [r.ravel() for r in rows]
+    return np.array([scheduled_kp_one(*v) for v in zip(*flat, strict=True)]).reshape(
+        rows[0].shape)
