@@ -1,12 +1,12 @@
 """Tests of the OAC / VAC fuzzy controllers (Cosic et al. 2013, eqs. 6-7, Tables 1-2).
 
-The numpy evaluators are held against an independent scikit-fuzzy build of
-the same controllers and against values computed by hand from the default
+The evaluators are held against an independent scikit-fuzzy build of the
+same controllers and against values computed by hand from the default
 :class:`FuzzyDesign` (output triangles small (0, 1/3, 2/3), medium
 (1/3, 2/3, 1), large (2/3, 1, 1); mirrored for the negative sets). Each
-agreement test runs both evaluation paths: the vectorised ``evaluate`` (what
-the closed loop uses, all robots at once) and the independent scalar
-reference ``evaluate_one``.
+agreement test runs both evaluation paths: the batched ``evaluate`` (the numba
+kernel ``mamdani_batch``, a loop of ``mamdani_one``, which the closed loop
+uses) and the independent scalar reference ``evaluate_one`` (plain Python).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import math
 import subprocess
 import sys
 
+import numba
 import numpy as np
 import pytest
 
@@ -23,11 +24,14 @@ from formation_mj.control.fuzzy import (
     OUTPUT_LABELS,
     VAC_RULES,
     FuzzyDesign,
+    MamdaniTables,
     ObstacleFuzzy,
     VehicleFuzzy,
     build_skfuzzy_oac,
     build_skfuzzy_vac,
     evaluate_skfuzzy,
+    mamdani_batch,
+    mamdani_one,
     random_inputs,
     trapezoid_membership,
 )
@@ -35,7 +39,7 @@ from formation_mj.control.fuzzy import (
 PI = math.pi
 EXACT = 1e-9  # agreement with skfuzzy (measured ~4e-15)
 ROUNDING = 1e-12  # hand-computed values and symmetries
-PATHS = 1e-15  # scalar reference path against the vectorised one (measured ~6e-16)
+PATHS = 1e-15  # scalar reference path against the batched one (measured ~6e-16)
 SMALL_BATCH = 10  # a batch size for the shape/broadcast checks
 D_KO_FOLLOWER, D_KO_LEADER, D_KV = 0.4, 0.6, 0.6  # paper, Section 5 [m]
 
@@ -85,7 +89,7 @@ def _assert_matches(ours: np.ndarray, ref: np.ndarray, what: str, *inputs: np.nd
     worst = int(np.argmax(np.abs(ours - ref)))
     assert np.max(np.abs(ours - ref)) <= EXACT, (
         f"{what}: worst at inputs {[x[worst] for x in inputs]!r}: "
-        f"numpy {ours[worst]!r} vs skfuzzy {ref[worst]!r}"
+        f"ours {ours[worst]!r} vs skfuzzy {ref[worst]!r}"
     )
 
 
@@ -108,7 +112,7 @@ def test_oac_matches_skfuzzy(design: FuzzyDesign, d_k: float, n_random: int) -> 
     oac = ObstacleFuzzy(d_k, design)
     ref = evaluate_skfuzzy(build_skfuzzy_oac(design, d_k), d, a)
     assert d.size > SMALL_BATCH
-    _assert_matches(oac.evaluate(d, a), ref, f"vectorised, d_k={d_k}", d, a)
+    _assert_matches(oac.evaluate(d, a), ref, f"batched, d_k={d_k}", d, a)
     _assert_matches(_one_at_a_time(oac, d, a), ref, f"scalar, d_k={d_k}", d, a)
     assert np.count_nonzero(ref) > 0.7 * n_random, "most random inputs should fire a rule"
 
@@ -121,7 +125,7 @@ def test_vac_matches_skfuzzy(design: FuzzyDesign) -> None:
     d, a, v = (np.concatenate((x, g.ravel())) for x, g in zip((d, a, v), grid, strict=True))
     vac = VehicleFuzzy(D_KV, design)
     ref = evaluate_skfuzzy(build_skfuzzy_vac(design, D_KV), d, a, v)
-    _assert_matches(vac.evaluate(d, a, v), ref, "vectorised", d, a, v)
+    _assert_matches(vac.evaluate(d, a, v), ref, "batched", d, a, v)
     _assert_matches(_one_at_a_time(vac, d, a, v), ref, "scalar", d, a, v)
 
 
@@ -142,11 +146,11 @@ def test_overridden_design_matches_skfuzzy() -> None:
     d, a, v = random_inputs(rng, 300, 0.5, design)
     vac = VehicleFuzzy(0.5, design)
     ref = evaluate_skfuzzy(build_skfuzzy_vac(design, 0.5), d, a, v)
-    _assert_matches(vac.evaluate(d, a, v), ref, "vectorised", d, a, v)
+    _assert_matches(vac.evaluate(d, a, v), ref, "batched", d, a, v)
     _assert_matches(_one_at_a_time(vac, d, a, v), ref, "scalar", d, a, v)
     oac = ObstacleFuzzy(0.5, design)
     ref = evaluate_skfuzzy(build_skfuzzy_oac(design, 0.5), d, a)
-    _assert_matches(oac.evaluate(d, a), ref, "vectorised OAC", d, a)
+    _assert_matches(oac.evaluate(d, a), ref, "batched OAC", d, a)
     _assert_matches(_one_at_a_time(oac, d, a), ref, "scalar OAC", d, a)
 
 
@@ -168,7 +172,7 @@ def test_epsilon_sliver_below_activation_distance_matches_skfuzzy(
     else:
         ref = evaluate_skfuzzy(build_skfuzzy_oac(design, d_k), d, a)
     assert np.max(np.abs(ref)) > 0.1, "the sliver is not trivially 0"
-    _assert_matches(fz.evaluate(*inputs), ref, "vectorised", *inputs)
+    _assert_matches(fz.evaluate(*inputs), ref, "batched", *inputs)
     _assert_matches(_one_at_a_time(fz, *inputs), ref, "scalar", *inputs)
 
 
@@ -185,8 +189,8 @@ def test_epsilon_sliver_below_activation_distance_matches_skfuzzy(
         ),
     ],
 )
-def test_scalar_and_vectorised_paths_agree(design: FuzzyDesign) -> None:
-    """The scalar reference path and the vectorised one give the same dw' to a
+def test_scalar_and_batched_paths_agree(design: FuzzyDesign) -> None:
+    """The scalar reference path and the batched one give the same dw' to a
     few ulps, also in the epsilon sliver below d_k."""
     rng = np.random.default_rng(13)
     d, a, v = random_inputs(rng, 2000, D_KV, design)
@@ -362,7 +366,7 @@ def test_broadcasting_and_shapes(oac: ObstacleFuzzy, vac: VehicleFuzzy) -> None:
     assert oac.evaluate(np.zeros((2, 3)), 0.3).shape == (2, 3)
     assert oac.evaluate(np.zeros(0), np.zeros(0)).shape == (0,)
     assert np.isnan(oac.evaluate(np.nan, 0.3))
-    # The vectorised path (more than SMALL_BATCH robots): shape, broadcasting, NaN.
+    # A batch of 2-d inputs: shape, broadcasting, NaN.
     d = np.linspace(-0.2, 0.3, 4 * SMALL_BATCH).reshape(4, SMALL_BATCH)
     a = np.linspace(-PI, PI, SMALL_BATCH)
     out = oac.evaluate(d, a)
@@ -378,6 +382,68 @@ def test_broadcasting_and_shapes(oac: ObstacleFuzzy, vac: VehicleFuzzy) -> None:
     for got in (oac.evaluate(d_nan, a), vac.evaluate(d_nan, a, 1.0), vac.evaluate(d, a, d_nan)):
         assert np.isnan(got[1, 2])
         assert np.count_nonzero(np.isnan(got)) == 1
+
+
+# -- the numba kernel ----------------------------------------------------------------------
+
+
+@numba.njit
+def _kernel_loop(tables: MamdaniTables, d: np.ndarray, a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """What a fused control-step kernel does: mamdani_one per robot, inside numba."""
+    out = np.empty(d.size)
+    for i in range(d.size):
+        out[i] = mamdani_one(tables, d[i], a[i], v[i])
+    return out
+
+
+def test_mamdani_one_composes_inside_njit(design: FuzzyDesign) -> None:
+    """mamdani_one called from another @njit function gives evaluate's dw' exactly,
+    for both controllers (the OAC ignores the third input), and from Python too."""
+    rng = np.random.default_rng(17)
+    d, a, v = random_inputs(rng, 3000, D_KV, design)
+    d[:100] = D_KV - rng.integers(1, 60, 100) * np.spacing(D_KV)  # the epsilon sliver
+    oac, vac = ObstacleFuzzy(D_KV, design), VehicleFuzzy(D_KV, design)
+    np.testing.assert_array_equal(_kernel_loop(oac.tables, d, a, v), oac.evaluate(d, a))
+    np.testing.assert_array_equal(_kernel_loop(vac.tables, d, a, v), vac.evaluate(d, a, v))
+    got = [mamdani_one(vac.tables, float(d[i]), float(a[i]), float(v[i])) for i in range(20)]
+    np.testing.assert_array_equal(got, vac.evaluate(d[:20], a[:20], v[:20]))
+    # Both controllers' tables have one numba type: one compiled kernel serves both.
+    assert numba.typeof(oac.tables) == numba.typeof(vac.tables)
+
+
+def test_mamdani_one_nan_and_inactive(oac: ObstacleFuzzy, vac: VehicleFuzzy) -> None:
+    """NaN in an input the controller uses gives NaN; gap >= d_k gives exactly 0.0."""
+    nan = math.nan
+    assert math.isnan(mamdani_one(oac.tables, nan, -PI / 2, 0.0))
+    assert math.isnan(mamdani_one(oac.tables, 0.0, nan, 0.0))
+    assert mamdani_one(oac.tables, 0.0, -PI / 2, nan) == pytest.approx(MEDIUM, abs=ROUNDING)
+    for i in range(3):
+        x = [0.0, -PI / 2, 2.0]
+        x[i] = nan
+        assert math.isnan(mamdani_one(vac.tables, *x))
+    for gap in (D_KO_FOLLOWER, D_KO_FOLLOWER + 1e-9, 1.0, 10.0, math.inf):
+        for bearing in (-4.0, -PI / 2, 0.0, 1.0, PI):
+            assert mamdani_one(oac.tables, gap, bearing, 0.0) == 0.0
+    for gap in (D_KV, 2.0):
+        assert mamdani_one(vac.tables, gap, -PI / 2, 2.0) == 0.0
+    assert mamdani_one(oac.tables, 0.0, -PI / 2, 0.0) == pytest.approx(MEDIUM, abs=ROUNDING)
+
+
+def test_tables_are_frozen_plain_arrays(oac: ObstacleFuzzy, vac: VehicleFuzzy) -> None:
+    for fz in (oac, vac):
+        tables = fz.tables
+        assert tables is fz.tables  # built once
+        assert type(tables) is tuple and len(tables) == 15
+        for arr in tables:
+            assert isinstance(arr, np.ndarray)
+            assert arr.dtype in (np.float64, np.int64)
+            assert arr.flags.c_contiguous and not arr.flags.writeable
+    with pytest.raises(ValueError):
+        mamdani_batch(vac.tables, np.zeros((2, 3)))  # the VAC needs three rows
+    np.testing.assert_array_equal(
+        mamdani_batch(oac.tables, np.array([[0.0, 0.1], [-PI / 2, 0.5], [7.0, 7.0]])),
+        oac.evaluate([0.0, 0.1], [-PI / 2, 0.5]),
+    )  # rows beyond the controller's inputs are ignored
 
 
 # -- the membership functions themselves ---------------------------------------------------

@@ -22,13 +22,18 @@ bearing a_TO / a_TV     rad    wrap(atan2(...) - phi) in (-pi, pi], > 0 left
 closing speed v_TV      m/s    -d/dt d_TV (VAC only), > 0 approaching
 ======================  =====  ==========================================
 
-Two implementations of the same controllers are provided:
+Three implementations of the same controllers are provided:
 
-* :class:`ObstacleFuzzy` and :class:`VehicleFuzzy`: an exact evaluator for
-  all robots at once (the control loop's hot path), a few microseconds per
-  robot for the 1-3 robots of the paper and vectorised for large batches.
-  It reproduces scikit-fuzzy's discretised centroid to rounding error
-  (target <= 1e-9; measured <= 4.5e-15 over 10 000 random inputs each).
+* :class:`ObstacleFuzzy` and :class:`VehicleFuzzy`: an exact evaluator, a
+  numba-compiled kernel over precomputed tables (``.tables``).
+  ``evaluate`` runs it for all robots at once (:func:`mamdani_batch`, about
+  0.3-0.4 us per robot plus a few us per call), and other ``@njit`` code
+  (the fused control step) calls it per robot with
+  ``mamdani_one(oac.tables, gap, bearing, 0.0)``. It reproduces
+  scikit-fuzzy's discretised centroid to rounding error (target <= 1e-9;
+  measured <= 4.5e-15 over 10 000 random inputs each).
+* ``evaluate_one`` of the same classes: an independent scalar reference in
+  plain Python floats over the same tables, for the tests.
 * :func:`build_skfuzzy_oac` and :func:`build_skfuzzy_vac`: the same
   controllers built independently with ``skfuzzy.control``, used as the
   reference by the tests and by the benchmark
@@ -55,7 +60,9 @@ Conventions
 * NaN inputs give NaN outputs.
 
 This module never imports mujoco; scikit-fuzzy is imported lazily by the
-reference builders only.
+reference builders only. The kernels are compiled on first use and cached in
+``__pycache__`` (``cache=True``): the first compilation takes a few seconds,
+loading it from the cache a fraction of a second.
 """
 
 from __future__ import annotations
@@ -70,6 +77,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -84,11 +92,14 @@ __all__ = [
     "VAC_RULES",
     "VELOCITY_LABELS",
     "FuzzyDesign",
+    "MamdaniTables",
     "ObstacleFuzzy",
     "VehicleFuzzy",
     "build_skfuzzy_oac",
     "build_skfuzzy_vac",
     "evaluate_skfuzzy",
+    "mamdani_batch",
+    "mamdani_one",
     "random_inputs",
     "trapezoid_membership",
 ]
@@ -302,7 +313,7 @@ class FuzzyDesign:
     def output_universe_array(self) -> NDArray[np.float64]:
         """Sampled output universe [-1, 1], including every set breakpoint.
 
-        Shared by the numpy evaluator and the skfuzzy reference: the centroid
+        Shared by the evaluators and the skfuzzy reference: the centroid
         depends on it.
         """
         return _universe(-1.0, 1.0, self.output_points, *self.output_sets())
@@ -452,6 +463,310 @@ class _Antecedent:
             arr.flags.writeable = False
 
 
+# -- the numba kernel -----------------------------------------------------------------------
+
+MamdaniTables = tuple[
+    NDArray[np.float64],  # 0 in_grid
+    NDArray[np.int64],  # 1 in_start
+    NDArray[np.float64],  # 2 in_slope
+    NDArray[np.float64],  # 3 in_value
+    NDArray[np.int64],  # 4 rule_sets
+    NDArray[np.int64],  # 5 rule_output
+    NDArray[np.float64],  # 6 levels
+    NDArray[np.float64],  # 7 out_grid
+    NDArray[np.float64],  # 8 out_mf
+    NDArray[np.float64],  # 9 out_slope
+    NDArray[np.int64],  # 10 subset_members
+    NDArray[np.float64],  # 11 subset_table
+    NDArray[np.int64],  # 12 crossing_segment
+    NDArray[np.int64],  # 13 segment_sets
+    NDArray[np.int64],  # 14 segment_count
+]
+"""The precomputed tables of one controller, as :func:`mamdani_one` reads them.
+
+A plain tuple of 15 read-only C-contiguous arrays (float64 or int64), so that
+numba can type it and other ``@njit`` code can pass it on. J antecedents with
+M samples in all and at most W sets each; R rules; K output sets on N output
+samples with L distinct sample values; S overlapping subsets of output sets.
+
+===  ======================  ===============  ====================================================
+#    name                    shape            content
+===  ======================  ===============  ====================================================
+0    ``in_grid``             (M,)             the J input universes' samples, concatenated
+1    ``in_start``            (J + 1,)         universe j is ``in_grid[in_start[j]:in_start[j+1]]``
+2    ``in_slope``            (M, W)           per sample i: slope of each set of its antecedent on
+                                              [u_i, u_i+1] (0 at the last sample; 0-padded to W)
+3    ``in_value``            (M, W)           per sample i: each set's value u_i; ``np.interp`` is
+                                              ``in_slope * (x - u_i) + in_value``
+4    ``rule_sets``           (R, J)           set of each antecedent in each rule (Tables 1-2)
+5    ``rule_output``         (R,)             output set of each rule (:data:`OUTPUT_LABELS` order)
+6    ``levels``              (L,)             sorted distinct output sample values: the rank q of a
+                                              cut c is ``searchsorted(levels, c)``
+7    ``out_grid``            (N,)             output universe [-1, 1]
+8    ``out_mf``              (K, N)           output sets sampled as skfuzzy samples them
+9    ``out_slope``           (K, N - 1)       their slopes per grid segment
+10   ``subset_members``      (S, width)       output sets of each subset (padded by repeating the
+                                              last); the K singletons first
+11   ``subset_table``        (S, L + 1, 4)    +-F_S at rank q: 2 x area = [0] + [1] c, 6 x moment
+                                              = [2] + [3] c (the max-min identity's sign folded in)
+12   ``crossing_segment``    (K, L + 1, 2)    grid segment where set k crosses a cut of rank q on
+                                              its rising [0] / falling [1] side; -1 if none
+13   ``segment_sets``        (N - 1, width)   the output sets nonzero on each grid segment
+14   ``segment_count``       (N - 1,)         how many of them (the other sets are 0 there)
+===  ======================  ===============  ====================================================
+"""
+
+
+@numba.njit(cache=True)
+def _count_le(a: NDArray[np.float64], start: int, stop: int, x: float) -> int:
+    """``start + searchsorted(a[start:stop], x, "right")`` (a sorted, x not NaN)."""
+    lo, hi = start, stop
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] <= x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True)
+def _count_lt(a: NDArray[np.float64], x: float) -> int:
+    """``searchsorted(a, x, "left")`` (a sorted, x not NaN)."""
+    lo, hi = 0, a.size
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True)
+def _scratch_size(tables: MamdaniTables) -> int:
+    """Floats of scratch :func:`_mamdani` needs: J x W memberships; per output set
+    its cut and rank; two crossing points per output set and their segments."""
+    return (tables[1].size - 1) * tables[2].shape[1] + 6 * tables[8].shape[0]
+
+
+@numba.njit(cache=True, inline="always")
+def _mamdani(
+    tables: MamdaniTables, x0: float, x1: float, x2: float, scratch: NDArray[np.float64]
+) -> float:
+    """:func:`mamdani_one` with caller-provided scratch (``_scratch_size`` floats).
+
+    Inlined (numba IR) into its two callers, so that a caller of
+    :func:`mamdani_one` pays one call, not two with the 15 tables each.
+    """
+    (
+        in_grid,
+        in_start,
+        in_slope,
+        in_value,
+        rule_sets,
+        rule_output,
+        levels,
+        grid,
+        mf,
+        slope,
+        subset_members,
+        subset_table,
+        crossing_segment,
+        segment_sets,
+        segment_count,
+    ) = tables
+    n_in = in_start.size - 1
+    width = in_slope.shape[1]
+    n_out = mf.shape[0]
+    # scratch: [memberships | cuts | their ranks | crossing points | their segments]
+    cut0 = n_in * width
+    rank0 = cut0 + n_out
+    pt0 = rank0 + n_out
+    seg0 = pt0 + 2 * n_out
+    # Fuzzification, clipped to the universes: np.interp of the sets' samples.
+    for j in range(n_in):
+        x = x0 if j == 0 else x1 if j == 1 else x2
+        if x != x:
+            return np.nan
+        start, stop = in_start[j], in_start[j + 1]
+        if x < in_grid[start]:
+            x = in_grid[start]
+        elif x > in_grid[stop - 1]:
+            x = in_grid[stop - 1]
+        row = _count_le(in_grid, start, stop, x) - 1
+        t = x - in_grid[row]
+        for k in range(width):
+            scratch[j * width + k] = in_slope[row, k] * t + in_value[row, k]
+    # Rules: AND = min over the antecedents; aggregation = max per output set.
+    for k in range(n_out):
+        scratch[cut0 + k] = 0.0
+    fired = False
+    for r in range(rule_output.size):
+        f = scratch[rule_sets[r, 0]]
+        for j in range(1, n_in):
+            v = scratch[j * width + rule_sets[r, j]]
+            if v < f:
+                f = v
+        if f > scratch[cut0 + rule_output[r]]:
+            scratch[cut0 + rule_output[r]] = f
+            fired = True
+    if not fired:
+        return 0.0
+    # Crossing points (skfuzzy's _interp_universe_fast) at each positive cut's rank
+    # q = searchsorted(levels, cut), insertion-sorted with their grid segments.
+    n_pts = 0
+    for k in range(n_out):
+        c = scratch[cut0 + k]
+        if c <= 0.0:
+            continue
+        q = _count_lt(levels, c)
+        scratch[rank0 + k] = q
+        for side in range(2):
+            j = crossing_segment[k, q, side]
+            if j < 0:
+                continue
+            p = (c - mf[k, j]) * (grid[j + 1] - grid[j]) / (mf[k, j + 1] - mf[k, j]) + grid[j]
+            i = n_pts
+            while i > 0 and scratch[pt0 + i - 1] > p:
+                scratch[pt0 + i] = scratch[pt0 + i - 1]
+                scratch[seg0 + i] = scratch[seg0 + i - 1]
+                i -= 1
+            scratch[pt0 + i] = p
+            scratch[seg0 + i] = j
+            n_pts += 1
+    # Grid part of 2 x area and 6 x moment: +-F_S(c_S) over the overlapping subsets.
+    # c_S is one member's cut, so its rank is that member's.
+    area2 = moment6 = 0.0
+    for s in range(subset_members.shape[0]):
+        k = subset_members[s, 0]
+        c = scratch[cut0 + k]
+        for i in range(1, subset_members.shape[1]):
+            m = subset_members[s, i]
+            if scratch[cut0 + m] < c:
+                k, c = m, scratch[cut0 + m]
+        if c > 0.0:
+            q = int(scratch[rank0 + k])
+            area2 += subset_table[s, q, 0] + subset_table[s, q, 1] * c
+            moment6 += subset_table[s, q, 2] + subset_table[s, q, 3] * c
+    # Insert each point p between its neighbours (l, g_l), (r, g_r), left to right:
+    # 2 x area += (p - l)(g_p - g_r) + (r - p)(g_p - g_l), 6 x moment += that (l + p + r).
+    prev_seg = -1
+    p_prev = g_prev = 0.0
+    for i in range(n_pts):
+        p = scratch[pt0 + i]
+        j = int(scratch[seg0 + i])  # its crossing's segment, unless p rounded out of it
+        if not grid[j] <= p < grid[j + 1]:
+            j = max(_count_le(grid, 0, grid.size - 1, p) - 1, 0)
+        x_l, x_r = grid[j], grid[j + 1]
+        t = p - x_l
+        g_l = g_r = g_p = 0.0  # the aggregated set at x_l, x_r and p
+        for m in range(segment_count[j]):
+            k = segment_sets[j, m]
+            c = scratch[cut0 + k]
+            v = mf[k, j]
+            v = c if c < v else v
+            if v > g_l:
+                g_l = v
+            v = mf[k, j + 1]
+            v = c if c < v else v
+            if v > g_r:
+                g_r = v
+            v = mf[k, j] + slope[k, j] * t  # np.interp at p
+            v = c if c < v else v
+            if v > g_p:
+                g_p = v
+        if j == prev_seg:  # the previous point shares the segment: it is the neighbour
+            x_l, g_l = p_prev, g_prev
+        d = (p - x_l) * (g_p - g_r) + (x_r - p) * (g_p - g_l)
+        area2 += d
+        moment6 += d * (x_r + p + x_l)
+        prev_seg, p_prev, g_prev = j, p, g_p
+    return moment6 / max(3.0 * area2, 6.0 * _EPS)
+
+
+@numba.njit(cache=True)
+def mamdani_one(tables: MamdaniTables, x0: float, x1: float, x2: float) -> float:
+    """One robot's crisp dw' of the OAC (eq. 6, Table 1) or VAC (eq. 7, Table 2).
+
+    Compiled with numba; callable from Python and from other ``@njit`` code,
+    e.g. ``mamdani_one(oac.tables, gap, bearing, 0.0)`` per robot. The
+    algorithm is the one described in ``_BatchedMamdani`` (the base class of
+    :class:`ObstacleFuzzy` and :class:`VehicleFuzzy`); the result is what
+    their ``evaluate`` returns for the same inputs, bit for bit. It allocates
+    one scratch array of 54 floats (VAC; 48 for the OAC) per call, about
+    30 ns; :func:`mamdani_batch` allocates one per batch.
+
+    Parameters
+    ----------
+    tables : MamdaniTables
+        ``ObstacleFuzzy(...).tables`` or ``VehicleFuzzy(...).tables``.
+    x0, x1, x2 : float
+        Gap d [m], bearing a [rad] and (VAC only; ignored by the OAC's tables)
+        closing velocity v_TV [m/s], as for ``evaluate``.
+
+    Returns
+    -------
+    float
+        dw' (dimensionless, > 0 turns left); NaN if an input used is NaN;
+        0.0 if no rule fires (gap >= d_k).
+    """
+    return _mamdani(tables, x0, x1, x2, np.empty(_scratch_size(tables)))
+
+
+@numba.njit(cache=True)
+def mamdani_batch(tables: MamdaniTables, x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`mamdani_one` for every column of x, shape (J, n) -> (n,).
+
+    Row j of x is antecedent j (gap [m], bearing [rad][, closing velocity
+    [m/s]]); rows beyond the controller's J are ignored.
+    """
+    n_in = tables[1].size - 1
+    if x.shape[0] < n_in:
+        raise ValueError("x needs one row per antecedent")
+    n = x.shape[1]
+    out = np.empty(n)
+    scratch = np.empty(_scratch_size(tables))
+    for i in range(n):
+        x2 = x[2, i] if n_in > 2 else 0.0
+        out[i] = _mamdani(tables, x[0, i], x[1, i], x2, scratch)
+    return out
+
+
+def _frozen(arr: ArrayLike, dtype: type) -> NDArray[Any]:
+    """A read-only C-contiguous copy."""
+    out = np.array(arr, dtype=dtype, order="C", copy=True)
+    out.flags.writeable = False
+    return out
+
+
+def _input_tables(
+    antecedents: Sequence[_Antecedent],
+    rule_sets: Sequence[Sequence[int]],
+    outputs: NDArray[np.intp],
+) -> tuple[NDArray[Any], ...]:
+    """Entries 0-5 of :data:`MamdaniTables`: the input universes, their sets and the rules.
+
+    Sample i of an antecedent is row r = i + 1 of its :class:`_Antecedent`
+    tables (``np.interp`` on segment i; the last sample has slope 0).
+    """
+    width = max(a.slope.shape[1] for a in antecedents)
+    start = np.cumsum([0] + [a.universe.size for a in antecedents])
+    in_slope = np.zeros((int(start[-1]), width))
+    in_value = np.zeros_like(in_slope)
+    for a, i0, i1 in zip(antecedents, start[:-1], start[1:], strict=True):
+        in_slope[i0:i1, : a.slope.shape[1]] = a.slope[1:]
+        in_value[i0:i1, : a.fp.shape[1]] = a.fp[1:]
+    return (
+        _frozen(np.concatenate([a.universe for a in antecedents]), np.float64),
+        _frozen(start, np.int64),
+        _frozen(in_slope, np.float64),
+        _frozen(in_value, np.float64),
+        _frozen(np.transpose(rule_sets), np.int64),  # (R, J)
+        _frozen(outputs, np.int64),
+    )
+
+
 class _BatchedMamdani:
     """Exact Mamdani inference with skfuzzy's discretised centroid, batched over robots.
 
@@ -466,13 +781,16 @@ class _BatchedMamdani:
 
     Nothing per robot touches the whole output universe (see ``docs/fuzzy.md``):
 
+    * Fuzzification. Each input is clipped to its universe and fuzzified as
+      ``np.interp`` of the sets' samples, bit for bit, by one binary search and
+      a table row (``slope * (x - u_i) + value``).
     * Grid part. By the max-min identity, ``max_k a_k = sum over subsets S of
       (-1)^(|S|+1) min_{k in S} a_k``, so the grid integral of the aggregated set is
       ``sum_S +-F_S(c_S)`` with ``c_S = min_{k in S} cut_k`` and
       ``F_S(c) = sum_i w_i min(c, u_S[i])``, ``u_S = min_{k in S} mf_k`` (only the
       subsets whose sets overlap on the grid). ``F_S`` is linear in c between
       consecutive sample values, so it is a table indexed by the rank q of c
-      among all output sample values (one ``searchsorted``).
+      among all output sample values (one binary search per positive cut).
     * Crossings. With the same rank q, the grid segment where set k crosses its
       cut on its rising / falling side is a table lookup, and the crossing point
       is skfuzzy's formula. Inserting a point p between neighbours (l, g_l) and
@@ -480,13 +798,14 @@ class _BatchedMamdani:
       the area and that times ``(l + p + r) / 3`` to the moment; points sharing
       a grid segment are inserted left to right.
 
-    ``evaluate`` is the vectorised path (about 60 numpy calls whatever the
-    batch size), used for all robots at once in the closed loop.
-    ``evaluate_one`` is an independent scalar implementation with the same
-    tables as Python floats, over the few sets that can fire (at most two
-    neighbouring sets per antecedent: 2 rules for the OAC, 2 x 2 for the
-    VAC); the tests hold the two against each other (they agree to about
-    5e-16) and both against skfuzzy.
+    ``evaluate`` runs the numba kernel :func:`mamdani_batch` (a loop of
+    :func:`mamdani_one` over the robots) on :attr:`tables`; other ``@njit``
+    code can call :func:`mamdani_one` on the same tables.
+    ``evaluate_one`` is an independent scalar implementation in plain Python
+    floats, over the few sets that can fire (at most two neighbouring sets per
+    antecedent: 2 rules for the OAC, 2 x 2 for the VAC); the tests hold the
+    two against each other (they agree to about 5e-16) and both against
+    skfuzzy.
     """
 
     def __init__(
@@ -501,8 +820,19 @@ class _BatchedMamdani:
         n_out = len(OUTPUT_LABELS)
         if set(outputs.tolist()) != set(range(n_out)):
             raise ValueError("every output set must conclude at least one rule")
-        self._init_rules([_Antecedent(u, sets) for u, sets in inputs], rule_sets, outputs)
-        self._init_output(design)
+        if not 1 <= len(inputs) <= 3:  # mamdani_one(tables, x0, x1, x2)
+            raise ValueError(f"the kernel takes 1 to 3 antecedents, got {len(inputs)}")
+        antecedents = [_Antecedent(u, sets) for u, sets in inputs]
+        self._init_rules(antecedents, rule_sets, outputs)
+        self._tables: MamdaniTables = (
+            *_input_tables(antecedents, rule_sets, outputs),
+            *self._init_output(design),
+        )
+
+    @property
+    def tables(self) -> MamdaniTables:
+        """The precomputed tables for :func:`mamdani_one` (see :data:`MamdaniTables`)."""
+        return self._tables
 
     # -- precomputation -------------------------------------------------------------------
 
@@ -512,31 +842,11 @@ class _BatchedMamdani:
         rule_sets: Sequence[Sequence[int]],
         outputs: NDArray[np.intp],
     ) -> None:
-        n_out = len(OUTPUT_LABELS)
-        # Rules sorted by output set; each group's start for the max-aggregation.
+        """The scalar path's input and rule tables."""
         order = np.argsort(outputs, kind="stable")
         sets = [np.asarray(idx, dtype=np.intp)[order] for idx in rule_sets]
         n_rules = order.size
-        starts = np.searchsorted(outputs[order], np.arange(n_out))
-        self._reduce_starts = None if n_rules == n_out else starts
-        # Vectorised fuzzification: one table for all antecedents, a row per
-        # (antecedent, r), columns [base, slope of each rule's set, its fp].
-        rows = []
-        offsets = []
-        for ante, idx in zip(antecedents, sets, strict=True):
-            offsets.append(sum(len(t) for t in rows))
-            rows.append(np.column_stack((ante.base, ante.slope[:, idx], ante.fp[:, idx])))
-        table = np.ascontiguousarray(np.concatenate(rows))  # row gathers need C order
-        table.flags.writeable = False
-        self._fuzzify_table = table
-        self._row_offsets = np.asarray(offsets, dtype=np.intp)[:, None]
-        self._universes = tuple(a.universe for a in antecedents)
-        lo = np.array([[a.bounds[0]] for a in antecedents])
-        hi = np.array([[a.bounds[1]] for a in antecedents])
-        lo.flags.writeable = hi.flags.writeable = False
-        self._lo, self._hi = lo, hi
-        self._n_rules = n_rules
-        # Scalar path: per antecedent its sorted universe, bounds and per row r
+        # Per antecedent its sorted universe, bounds and per row r
         # (code, base, ((slope, fp) of each set nonzero there)); the codes of the
         # active-set tuples are mixed-radix digits, so their sum indexes the rules
         # that can fire, as (position in each antecedent's active tuple..., output).
@@ -569,11 +879,9 @@ class _BatchedMamdani:
                     found.append((*positions, rule_of[chosen]))
             combos[sum(i * st for i, st in zip(digits, strides, strict=True))] = tuple(found)
         self._rule_combos = tuple(combos)
-        # At most this many output sets have a positive cut (2 for the OAC, 3 for
-        # the VAC of Table 2), so at most twice as many crossing points.
-        self._max_firing = max(len({c[-1] for c in found}) for found in combos)
 
-    def _init_output(self, design: FuzzyDesign) -> None:
+    def _init_output(self, design: FuzzyDesign) -> tuple[NDArray[Any], ...]:
+        """The scalar path's output tables; returns the kernel's (entries 6-14)."""
         grid = design.output_universe_array()  # shared with the skfuzzy reference
         mf = np.stack([_sample_like_skfuzzy(grid, s) for s in design.output_sets()])
         n_sets, n_pts = mf.shape
@@ -615,11 +923,9 @@ class _BatchedMamdani:
         subsets = [subsets[i] for i in subsets_sorted]
         tables = [tables[i] for i in subsets_sorted]
         width = max(len(m) for _, m, _ in subsets)
-        self._subset_members = np.array([m + m[-1:] * (width - len(m)) for _, m, _ in subsets])
-        # Row s (L + 1) + q: the table of subset s at rank q (a flat take for all S),
-        # scaled to twice the area and six times the moment (see _centroid_batch).
-        self._subset_table = np.concatenate(tables) * np.array([2.0, 2.0, 6.0, 6.0])
-        self._subset_offset = np.arange(len(subsets)) * (n_lev + 1)
+        subset_members = np.array([m + m[-1:] * (width - len(m)) for _, m, _ in subsets])
+        # Kernel: subset s at rank q, scaled to twice the area and six times the moment.
+        subset_table = np.stack(tables) * np.array([2.0, 2.0, 6.0, 6.0])
 
         # Crossing segments per (rank, set, side): first sample >= c on the rising
         # side, last one on the falling side (skfuzzy's transitions of mf >= c).
@@ -631,55 +937,27 @@ class _BatchedMamdani:
         rise_ok = (first >= 1) & (first <= peaks[None, :])
         fall_ok = (last >= peaks[None, :]) & (last <= n_pts - 2)
         seg = np.stack((np.where(rise_ok, first - 1, -1), np.where(fall_ok, last, -1)), axis=2)
-        # Vectorised: row k (N - 1) + j of [x_j, mf_j, h_j, dmf_j]; a last sentinel
-        # row puts a missing crossing at the first grid point (it adds nothing).
+        # Per grid segment j the sets nonzero on it (at most 2 in the default design;
+        # the others are exactly 0 there), padded with set 0.
         dmf = mf[:, 1:] - mf[:, :-1]
-        geo = np.column_stack(
-            (
-                np.tile(x0, n_sets),
-                mf[:, :-1].ravel(),
-                np.tile(h, n_sets),
-                dmf.ravel(),
-            )
-        )
-        geo = np.vstack((geo, [grid[0], 0.0, 0.0, 1.0]))
-        ks = np.arange(n_sets)[None, :, None]
-        rows = np.where(seg >= 0, ks * (n_pts - 1) + seg, geo.shape[0] - 1)  # (L+1, K, 2)
-        # Row k (L + 1) + q, the same index as singleton k's subset table row.
-        self._crossing_geo = np.ascontiguousarray(geo[rows].transpose(1, 0, 2, 3))
-        self._crossing_geo = self._crossing_geo.reshape(n_sets * (n_lev + 1), 2, 4)
-        # Vectorised: per grid segment j = s - 1 (row s of a search on grid[:-1]) the
-        # sets nonzero on it (at most 2 in the default design; padded with a zero
-        # set): their indices, and [x_j, x_j+1, slope.., mf(x_j).., mf(x_j+1)..,
-        # mf(x_j).. (becomes mf(p))] (the other sets are 0 on the segment).
         slope = dmf / h
         nonzero = (mf[:, :-1] > 0.0) | (mf[:, 1:] > 0.0)  # (K, N - 1)
-        width = max(1, int(nonzero.sum(axis=0).max()))
-        seg_sets = np.zeros((n_pts - 1, width), dtype=np.intp)
-        seg_tab = np.zeros((n_pts - 1, 2 + 4 * width))
-        seg_tab[:, 0], seg_tab[:, 1] = x0, x1
+        segment_count = nonzero.sum(axis=0)
+        segment_sets = np.zeros((n_pts - 1, max(1, int(segment_count.max()))), dtype=np.int64)
         for j in range(n_pts - 1):
-            for i, k in enumerate(np.flatnonzero(nonzero[:, j])):
-                seg_sets[j, i] = k
-                seg_tab[j, 2 + i] = slope[k, j]
-                seg_tab[j, 2 + width + i] = seg_tab[j, 2 + 3 * width + i] = mf[k, j]
-                seg_tab[j, 2 + 2 * width + i] = mf[k, j + 1]
-        self._segment_sets = np.vstack((seg_sets[:1], seg_sets))
-        self._segment_table = np.ascontiguousarray(np.vstack((seg_tab[:1], seg_tab)))
-        self._segment_width = width
-        self._grid_head = grid[:-1].copy()
-        self._levels = levels
-        for arr in (
-            self._subset_members,
-            self._subset_table,
-            self._crossing_geo,
-            self._segment_sets,
-            self._segment_table,
-            self._grid_head,
-            self._subset_offset,
-            self._levels,
-        ):
-            arr.flags.writeable = False
+            on = np.flatnonzero(nonzero[:, j])
+            segment_sets[j, : on.size] = on
+        kernel_tables = (
+            _frozen(levels, np.float64),
+            _frozen(grid, np.float64),
+            _frozen(mf, np.float64),
+            _frozen(slope, np.float64),
+            _frozen(subset_members, np.int64),
+            _frozen(subset_table, np.float64),
+            _frozen(seg.transpose(1, 0, 2), np.int64),  # (K, L + 1, 2)
+            _frozen(segment_sets, np.int64),
+            _frozen(segment_count, np.int64),
+        )
         # Scalar path: the same tables as Python objects.
         self._n_pts = n_pts
         self._seg_sets = tuple(tuple(np.flatnonzero(col).tolist()) for col in nonzero.T)
@@ -724,6 +1002,7 @@ class _BatchedMamdani:
                 per_side.append(per_q)
             infos.append(per_side)
         self._crossing_info = tuple((tuple(r), tuple(f)) for r, f in infos)
+        return kernel_tables
 
     # -- inference ------------------------------------------------------------------------
 
@@ -737,86 +1016,7 @@ class _BatchedMamdani:
                 break
         n = arrays[0].size
         x = np.array(arrays).reshape(len(arrays), n)
-        return self._infer_batch(x).reshape(shape)
-
-    def _infer_batch(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Vectorised inference for x of shape (J, n) (a fresh array, clipped in place)."""
-        np.maximum(x, self._lo, out=x)
-        np.minimum(x, self._hi, out=x)
-        n = x.shape[1]
-        rows = np.empty(x.shape, dtype=np.intp)
-        for j, universe in enumerate(self._universes):
-            rows[j] = universe.searchsorted(x[j], side="right")
-        rows += self._row_offsets
-        tab = self._fuzzify_table.take(rows, axis=0)  # (J, n, 2R + 1)
-        n_rules = self._n_rules
-        mu = tab[..., 1 : n_rules + 1] * (x - tab[..., 0])[..., None]
-        mu += tab[..., n_rules + 1 :]
-        fire = mu.min(axis=0)  # (n, R): AND = min
-        if self._reduce_starts is None:
-            cut = fire  # one rule per output set, in output order
-        else:
-            cut = np.maximum.reduceat(fire, self._reduce_starts, axis=1)  # aggregation = max
-        return self._centroid_batch(cut, n)
-
-    def _centroid_batch(self, cut: NDArray[np.float64], n: int) -> NDArray[np.float64]:
-        """skfuzzy's centroid for cuts of shape (n, 6); see the class docstring."""
-        n_sets = cut.shape[1]
-        members = self._subset_members
-        n_sub = members.shape[0]
-        n_pts = min(2 * self._max_firing, 2 * n_sets)
-        # Every term of 2 x area and 6 x moment, summed once at the end.
-        terms = np.empty((n, n_sub + n_pts, 2))
-        # Grid part: sum of +-F_S(c_S) over the overlapping subsets S.
-        c_sub = cut.take(members[:, 0], axis=1)  # (n, nS)
-        for i in range(1, members.shape[1]):
-            np.minimum(c_sub, cut.take(members[:, i], axis=1), out=c_sub)
-        q = self._levels.searchsorted(c_sub)
-        q += self._subset_offset  # singletons first: q[:, k] also indexes set k's rows
-        coef = self._subset_table.take(q, axis=0)  # (n, nS, 4), signs folded in
-        grid_terms = terms[:, :n_sub]
-        np.multiply(coef[..., 1::2], c_sub[..., None], out=grid_terms)
-        grid_terms += coef[..., 0::2]
-        # Crossing points, sorted per robot. A set with no crossing (cut <= 0, or
-        # a shoulder) has its point at the first grid point, where it adds
-        # nothing, so the real points are the last 2 * _max_firing.
-        geo = self._crossing_geo.take(q[:, :n_sets], axis=0)  # (n, K, 2, 4)
-        p = (cut[..., None] - geo[..., 1]) * geo[..., 2]
-        p /= geo[..., 3]
-        p += geo[..., 0]  # skfuzzy's _interp_universe_fast
-        p = p.reshape(n, 2 * n_sets)
-        p.sort(axis=1)
-        p = p[:, -n_pts:]
-        # The aggregated set at each point's grid segment ends and at the point.
-        s = self._grid_head.searchsorted(p, side="right")
-        seg = self._segment_table.take(s, axis=0)  # (n, m, 2 + 4w)
-        w = self._segment_width
-        which = self._segment_sets.take(s, axis=0)
-        which += np.arange(0, n * n_sets, n_sets).reshape(n, 1, 1)
-        c_at = cut.take(which)  # (n, m, w): cuts of the sets nonzero there
-        x_l, x_r = seg[..., 0], seg[..., 1]
-        mf_p = seg[..., 2 + 3 * w :]
-        mf_p += seg[..., 2 : 2 + w] * (p - x_l)[..., None]  # np.interp at p
-        vals = np.minimum(seg[..., 2 + w :].reshape(*p.shape, 3, w), c_at[..., None, :])
-        g = vals[..., 0]
-        for i in range(1, w):
-            g = np.maximum(g, vals[..., i])
-        g = np.maximum(g, 0.0)  # (n, m, 3): at x_j, x_j+1, p
-        g_l, g_r, g_p = g[..., 0], g[..., 1], g[..., 2]
-        # Left neighbour: the previous point if it shares the grid segment.
-        same = x_l[:, 1:] == x_l[:, :-1]
-        np.copyto(x_l[:, 1:], p[:, :-1], where=same)
-        np.copyto(g_l[:, 1:], g_p[:, :-1], where=same)
-        # Inserting p: 2 x area += (p - l)(g_p - g_r) + (r - p)(g_p - g_l), and
-        # 6 x moment += that times (l + p + r).
-        d = terms[:, n_sub:, 0]
-        np.multiply(p - x_l, g_p - g_r, out=d)
-        d += (x_r - p) * (g_p - g_l)
-        x_r += p
-        x_r += x_l
-        np.multiply(d, x_r, out=terms[:, n_sub:, 1])
-        total = terms.sum(axis=1)
-        return total[:, 1] / np.maximum(3.0 * total[:, 0], 6.0 * _EPS)
+        return mamdani_batch(self._tables, x).reshape(shape)
 
     def evaluate_one(self, *x: float) -> float:
         """One robot's dw' by the scalar reference path (inputs as for ``evaluate``)."""
@@ -978,6 +1178,8 @@ class ObstacleFuzzy(_BatchedMamdani):
         d_kO [m].
     design : FuzzyDesign
         The design in use.
+    tables : MamdaniTables
+        Read-only kernel tables, for :func:`mamdani_one` in other ``@njit`` code.
 
     Examples
     --------
@@ -1036,6 +1238,8 @@ class VehicleFuzzy(_BatchedMamdani):
         d_kV [m].
     design : FuzzyDesign
         The design in use.
+    tables : MamdaniTables
+        Read-only kernel tables, for :func:`mamdani_one` in other ``@njit`` code.
     """
 
     def __init__(self, activation_distance: float, design: FuzzyDesign | None = None) -> None:
@@ -1229,9 +1433,39 @@ def random_inputs(
     return distance, bearing, velocity
 
 
+@numba.njit(cache=True)
+def _mamdani_one_loop(tables: MamdaniTables, x: NDArray[np.float64], reps: int) -> float:
+    """:func:`mamdani_one` per column of x (3, n), ``reps`` times over, inside numba (as
+    a fused kernel calls it, with no Python in between); returns the sum of the outputs."""
+    total = 0.0
+    for _ in range(reps):
+        for i in range(x.shape[1]):
+            total += mamdani_one(tables, x[0, i], x[1, i], x[2, i])
+    return total
+
+
+def _median_time(fn: Any, *args: Any, reps: int) -> float:
+    """Median over 7 runs of the mean wall time [s] of ``fn(*args)`` over ``reps`` calls."""
+    fn(*args)
+    times = []
+    for _ in range(7):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn(*args)
+        times.append((time.perf_counter() - t0) / reps)
+    return statistics.median(times)
+
+
 def _benchmark(n_check: int, batches: Sequence[int], seed: int) -> None:
     design = FuzzyDesign()
     rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    ObstacleFuzzy(0.4, design).evaluate(0.0, 0.0)
+    _mamdani_one_loop(ObstacleFuzzy(0.4, design).tables, np.zeros((3, 1)), 1)
+    print(
+        f"first calls (numba compilation, or loading it from __pycache__): "
+        f"{time.perf_counter() - t0:.2f} s"
+    )
     print(f"agreement with skfuzzy ControlSystemSimulation.compute(), {n_check} inputs each")
     cases: list[tuple[str, Any, Any, bool]] = [
         ("OAC d_kO=0.4", ObstacleFuzzy(0.4, design), build_skfuzzy_oac(design, 0.4), False),
@@ -1244,31 +1478,28 @@ def _benchmark(n_check: int, batches: Sequence[int], seed: int) -> None:
         ref = evaluate_skfuzzy(system, d, a, v if vac else None)
         t_ref = (time.perf_counter() - t0) / n_check
         inputs = (d, a, v) if vac else (d, a)
-        got = fast.evaluate(*inputs)  # the vectorised path
+        got = fast.evaluate(*inputs)  # the numba kernel, all at once
         one = np.array([fast.evaluate_one(*x) for x in zip(*inputs, strict=True)])  # scalar
         diff = float(np.max(np.abs(got - ref)))
         diff_one = float(np.max(np.abs(one - ref)))
         print(
-            f"  {name}: max |numpy - skfuzzy| = {diff:.2e} batched, {diff_one:.2e} one at "
-            f"a time; skfuzzy {t_ref * 1e3:.3f} ms per evaluation"
+            f"  {name}: max |ours - skfuzzy| = {diff:.2e} batched (numba), {diff_one:.2e} "
+            f"one at a time (Python); skfuzzy {t_ref * 1e3:.3f} ms per evaluation"
         )
         for batch in batches:
             d, a, v = random_inputs(rng, batch, fast.activation_distance, design)
             args = (d, a, v) if vac else (d, a)
-            reps = max(20, 5000 // batch)
-            fast.evaluate(*args)
-            times = []
-            for _ in range(7):
-                t0 = time.perf_counter()
-                for _ in range(reps):
-                    fast.evaluate(*args)
-                times.append((time.perf_counter() - t0) / reps)
-            per_call = statistics.median(times)
+            reps = max(200, 100_000 // batch)
+            per_call = _median_time(fast.evaluate, *args, reps=reps)
+            x = np.array((d, a, v))
+            inner = max(1, 10_000 // batch)  # >= 10 000 robot evaluations per Python call
+            kernel = _median_time(_mamdani_one_loop, fast.tables, x, inner, reps=20)
+            kernel /= inner * batch
             per_robot = per_call / batch
             print(
-                f"    numpy batch of {batch:5d}: {per_call * 1e6:8.1f} us per call, "
-                f"{per_robot * 1e6:7.2f} us per robot-evaluation, "
-                f"speed-up x{t_ref / per_robot:.0f}"
+                f"    batch of {batch:5d}: evaluate {per_call * 1e6:7.2f} us per call, "
+                f"{per_robot * 1e6:6.3f} us per robot (speed-up x{t_ref / per_robot:.0f}); "
+                f"mamdani_one in an njit loop {kernel * 1e6:6.3f} us per robot"
             )
 
 
