@@ -1,6 +1,7 @@
 """The closed loop: scenario → scene → plant → references → controllers → wheels.
 
-One control step for all robots at once (numpy over robots):
+One control step for all robots at once, one compiled call
+(:func:`formation_mj.control.step.control_step`):
 
 1. read poses and wheel speeds from the plant;
 2. leader reference from the planned trajectory; the realised leader path
@@ -13,7 +14,9 @@ One control step for all robots at once (numpy over robots):
 
 :func:`prepare` does every check that needs the compiled model before
 anything is written; :func:`simulate` runs the loop into a preallocated
-:class:`Record`.
+:class:`Record`. Per control step Python only reads the plant, calls the
+compiled step, and steps the plant: the controllers' cost is not per-call
+overhead (issue 5, README "Performance").
 """
 
 from __future__ import annotations
@@ -26,16 +29,15 @@ from typing import Protocol
 import numpy as np
 
 from formation_mj.contacts import ContactSamples, concat_samples, merge_events
-from formation_mj.control.combined import cc_weights, combine, saturate
+from formation_mj.control.combined import SATURATION_POLICIES
 from formation_mj.control.fuzzy import ObstacleFuzzy, VehicleFuzzy
-from formation_mj.control.neighbours import nearest_obstacle, nearest_robot
+from formation_mj.control.step import GAIN_ROWS, SERIES, control_step
 from formation_mj.control.switching import FormationSwitch
-from formation_mj.control.ttc import integrate_error, scheduled_kp, ttc
 from formation_mj.geometry import FleetGeometry, ObstacleIndex
 from formation_mj.geometry import wrap_angle as wrap
 from formation_mj.planner import PlanningError, Trajectory, plan_leader_trajectory
 from formation_mj.plants import PhysicsError, Plant, make_plant
-from formation_mj.references import LeaderPath, slot_poses
+from formation_mj.references import LeaderPath
 from formation_mj.scenario import Scenario, ScenarioError
 from formation_mj.scene import PhysicalVariation, default_wheel_friction
 
@@ -187,12 +189,6 @@ class _SensorActuatorNoise:
         return cmd + self._rng.standard_normal(cmd.shape) * self._wheel_std
 
 
-#: Per-robot time series recorded at every control step, shape (steps, robots).
-SERIES: tuple[str, ...] = (
-    "x", "y", "phi", "ref_x", "ref_y", "ref_phi", "cmd_left", "cmd_right",
-    "wheel_left", "wheel_right", "k1", "k2", "k3", "kp", "dw_oac", "dw_vac",
-    "tracking_error", "d_to", "d_tv", "formation_x", "formation_y",
-)
 
 
 @dataclass
@@ -222,13 +218,18 @@ class Record:
     failure: str | None = None
     wall_time_s: float = 0.0
 
+    table: np.ndarray | None = None
+
     @classmethod
     def allocate(cls, steps: int, robots: int) -> Record:
+        """Zeroed arrays for ``steps`` control steps; ``series`` are views of ``table``."""
+        table = np.zeros((len(SERIES), steps, robots))
         return cls(
             t=np.zeros(steps),
-            series={k: np.zeros((steps, robots)) for k in SERIES},
+            series={k: table[i] for i, k in enumerate(SERIES)},
             saturated=np.zeros((steps, robots), dtype=bool),
             convoy=np.zeros(steps),
+            table=table,
         )
 
     def trimmed(self) -> Record:
@@ -236,7 +237,8 @@ class Record:
         n = self.steps
         return Record(self.t[:n], {k: v[:n] for k, v in self.series.items()},
                       self.saturated[:n], self.convoy[:n], n, self.mode_switches,
-                      self.contacts, self.final_pose, self.failure, self.wall_time_s)
+                      self.contacts, self.final_pose, self.failure, self.wall_time_s,
+                      None if self.table is None else self.table[:, :n])
 
 
 def _gain_rows(sc: Scenario) -> dict[str, np.ndarray]:
@@ -289,13 +291,15 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     gains = _gain_rows(sc)
     fg = sc.control.followers
     fp = g.footprint_radius
-    wmax = g.wheel_speed_max
-    oac_leader = ObstacleFuzzy(sc.control.leader.d_ko)
-    oac_followers = ObstacleFuzzy(fg.d_ko)
-    vac = VehicleFuzzy(fg.d_kv)
-    obstacle_index = ObstacleIndex(g.obstacle_centers, g.obstacle_radii)
+    gain_table = np.array([gains[name] if name in gains else
+                           (g.wheel_speed_max if name == "wmax" else fp) for name in GAIN_ROWS])
+    kp_schedule = np.array([fg.kp_min, fg.kp_max, fg.d_c1, fg.d_c2], dtype=float)
+    policy = SATURATION_POLICIES[sc.control.saturation]
+    oac_leader = ObstacleFuzzy(sc.control.leader.d_ko).tables
+    oac_followers = ObstacleFuzzy(fg.d_ko).tables
+    vac = VehicleFuzzy(fg.d_kv).tables
+    obstacles = ObstacleIndex(g.obstacle_centers, g.obstacle_radii).tables
     rec = Record.allocate(steps, n)
-    ser = rec.series
 
     pose = plant.poses()
     path = LeaderPath(pose[0], capacity=steps + 1)
@@ -307,112 +311,38 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
         sw.ramp_distance, sw.margin, sw.lookahead, sw.hold_distance, traj.path.s,
         traj.path.xy, traj.path.heading, enabled=sw.enabled)
     switch.check_start(pose[0, :2], float(pose[0, 2]))
+    switch_args = switch.kernel_args()
 
     # The leader's reference at every control step, computed at once.
     t_all = np.arange(steps) * h
-    lead_xy, lead_phi, lead_vel = traj.sample(t_all)
-    lead_sigma = traj.s_at(t_all)
+    lead_xy, lead_phi, lead_vel = (np.ascontiguousarray(a, dtype=float)
+                                   for a in traj.sample(t_all))
+    lead_sigma = np.ascontiguousarray(traj.s_at(t_all), dtype=float)
 
     e_int = np.zeros((n, 2))
     kp = np.full(n, sc.control.leader.kp)
-    prev_pose = pose.copy()
+    prev_meas = np.ascontiguousarray(pose, dtype=float).copy()
+    prev_ref = np.zeros((nf + 1, 2))
+    scratch = np.empty((12, n))
+    cmd = np.empty((n, 2))
     noise = _SensorActuatorNoise.from_scenario(sc, n)
-    prev_ref = None
     samples: list[ContactSamples] = []
     wall0 = time.perf_counter()
     k = 0
     try:
         for k in range(steps):
-            t = k * h
             pose = plant.poses()
-            wheels = plant.wheel_speeds()
             # What the controllers see: the measured pose ([noise], else the truth).
             meas = pose if noise is None else noise.measure(pose)
-            path.append(meas[0])
-            # Nearest obstacle, eq. (6) (also tells the switching whether the
-            # leader is anywhere near an obstacle).
-            obs = nearest_obstacle(meas, fp, g.obstacle_centers, g.obstacle_radii,
-                                   obstacle_index)
-            # References: leader from the plan, followers from eq. (2).
-            ref_xy = np.empty((n, 2))
-            ref_phi = np.empty(n)
-            ref_xy[0], ref_phi[0] = lead_xy[k], lead_phi[k]
-            state = switch.update(meas[0, :2], float(meas[0, 2]), path.length,
-                                  float(lead_sigma[k]), float(obs.gap[0] + fp[0]))
-            if state.switched:
-                rec.mode_switches.append({"t": round(t, 9), "to": state.mode})
-            if nf:
-                both_xy, both_phi = slot_poses(path, np.concatenate((state.p, p_form)),
-                                               np.concatenate((state.q, q_form)))
-                ref_xy[1:], ref_phi[1:] = both_xy[:nf], both_phi[:nf]
-                form_xy = both_xy[nf:]
-            v_ref = np.empty((n, 2))
-            v_ref[0] = lead_vel[k]
-            v_ref[1:] = 0.0 if prev_ref is None else (ref_xy[1:] - prev_ref) / h
-            prev_ref = ref_xy[1:].copy()
-            # Nearest robot, eq. (7).
-            vel = (meas[:, :2] - prev_pose[:, :2]) / h
-            prev_pose = meas
-            veh = nearest_robot(meas, vel, fp)
-            d_tv = veh.gap.copy()
-            d_tv[0] = np.inf  # the leader has no VAC (paper §4)
-            if nf:
-                d_min = np.minimum(obs.gap[1:], veh.gap[1:])
-                kp[1:] = scheduled_kp(d_min, fg.kp_min, fg.kp_max, fg.d_c1, fg.d_c2)
-            # TTC, eqs. (3)-(5).
-            out = ttc(meas, ref_xy, ref_phi, v_ref, e_int, kp, gains["ti"], gains["k"],
-                      gains["d0"], gains["a_v"], gains["a_phi"], h)
-            # OAC, VAC: fuzzy, eqs. (6)-(7), Tables 1-2. No rule fires beyond the
-            # activation distance (output 0), so only robots inside it are evaluated.
-            dw_oac = np.zeros(n)
-            dw_vac = np.zeros(n)
-            near = np.flatnonzero(obs.gap < gains["d_ko"])
-            if near.size:
-                lead = near[near == 0]
-                if lead.size:
-                    dw_oac[0] = oac_leader.evaluate(obs.gap[:1], obs.bearing[:1])[0]
-                fol = near[near > 0]
-                if fol.size:
-                    dw_oac[fol] = oac_followers.evaluate(obs.gap[fol], obs.bearing[fol])
-            close = np.flatnonzero(d_tv < gains["d_kv"])
-            if close.size:
-                dw_vac[close] = vac.evaluate(veh.gap[close], veh.bearing[close],
-                                             veh.closing_velocity[close])
-            dw_oac *= gains["k_oac"]
-            dw_vac *= gains["k_vac"]
-            # CC, eqs. (8)-(9), saturation and anti-windup.
-            k1, k2, k3 = cc_weights(obs.gap, d_tv, gains["k1_min"], gains["k2_max"],
-                                    gains["k3_max"], gains["d_ko"], gains["d_kv"])
-            w_l, w_r = combine(out.w_left, out.w_right, dw_oac, dw_vac, k1, k2, k3)
-            w_l, w_r, sat = saturate(w_l, w_r, wmax, sc.control.saturation)
-            e_int = integrate_error(e_int, out, sat, h)
-
-            rec.t[k] = t
-            for name, val in (
-                ("x", pose[:, 0]), ("y", pose[:, 1]), ("phi", pose[:, 2]),
-                ("ref_x", ref_xy[:, 0]), ("ref_y", ref_xy[:, 1]), ("ref_phi", wrap(ref_phi)),
-                ("cmd_left", w_l), ("cmd_right", w_r), ("wheel_left", wheels[:, 0]),
-                ("wheel_right", wheels[:, 1]), ("k1", k1), ("k2", k2), ("k3", k3),
-                ("kp", kp), ("dw_oac", dw_oac), ("dw_vac", dw_vac),
-                ("tracking_error", np.hypot(out.error[:, 0], out.error[:, 1])),
-                ("d_to", obs.gap), ("d_tv", veh.gap),
-            ):
-                ser[name][k] = val
-            if noise is not None:
-                # The record holds the truth; the controllers saw the measurement.
-                err = ref_xy - pose[:, :2]
-                ser["tracking_error"][k] = np.hypot(err[:, 0], err[:, 1])
-                ser["d_to"][k] = nearest_obstacle(pose, fp, g.obstacle_centers,
-                                                  g.obstacle_radii, obstacle_index).gap
-                ser["d_tv"][k] = nearest_robot(pose, vel, fp).gap
-            if nf:
-                ser["formation_x"][k, 1:] = form_xy[:, 0]
-                ser["formation_y"][k, 1:] = form_xy[:, 1]
-            ser["formation_x"][k, 0], ser["formation_y"][k, 0] = pose[0, 0], pose[0, 1]
-            rec.saturated[k] = sat
-            rec.convoy[k] = state.lam
-
-            cmd = np.stack([w_l, w_r], axis=1)
+            rec.t[k] = k * h
+            if control_step(
+                    k, h, meas, pose, plant.wheel_speeds(), noise is not None,
+                    lead_xy, lead_phi, lead_vel, lead_sigma,
+                    path.s, path.xy, path.phi, path.count, path.heading0, path.min_step,
+                    switch_args, obstacles, oac_leader, oac_followers, vac,
+                    gain_table, kp_schedule, policy, e_int, kp, prev_meas, prev_ref,
+                    scratch, cmd, rec.table, rec.saturated, rec.convoy):
+                rec.mode_switches.append({"t": round(k * h, 9), "to": switch.mode})
             plant.step(cmd if noise is None else noise.actuate(cmd))
             samples.append(plant.contact_samples())
             rec.steps = k + 1

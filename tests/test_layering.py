@@ -9,7 +9,8 @@ def test_controllers_do_not_import_mujoco():
         "import sys\n"
         "import formation_mj.control.ttc, formation_mj.control.fuzzy, "
         "formation_mj.control.combined, formation_mj.control.neighbours, "
-        "formation_mj.control.switching, formation_mj.references, formation_mj.planner\n"
+        "formation_mj.control.switching, formation_mj.control.step, formation_mj.references, "
+        "formation_mj.planner\n"
         "print('mujoco' in sys.modules)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
