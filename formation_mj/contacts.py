@@ -135,6 +135,10 @@ class ContactCollector:
         self._pair: list[np.ndarray] = []
         self._depth: list[np.ndarray] = []
         self._point: list[np.ndarray] = []
+        # What take() returns while nothing was added (most control periods).
+        self._none = ContactSamples.empty(geometric)
+        for arr in (self._none.t, self._none.pair, self._none.depth, self._none.point):
+            arr.flags.writeable = False
 
     def add(self, t: float, pair: np.ndarray, depth: np.ndarray, point: np.ndarray) -> None:
         """Add the samples (k of them) seen at time ``t`` [s]."""
@@ -146,7 +150,7 @@ class ContactCollector:
     def take(self) -> ContactSamples:
         """Return everything added since the last call, and clear."""
         if not self._t:
-            return ContactSamples.empty(self.geometric)
+            return self._none
         out = ContactSamples(
             t=np.concatenate(self._t),
             pair=np.concatenate(self._pair).astype(np.intp, copy=False),

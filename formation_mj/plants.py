@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 
 import mujoco
 import numpy as np
-from scipy.spatial import cKDTree
+from numba import njit
 
 from formation_mj.contacts import (
     ContactCollector,
@@ -36,7 +36,15 @@ from formation_mj.contacts import (
     GeometricOverlaps,
     classify_contacts,
 )
-from formation_mj.geometry import FleetGeometry, ObstacleIndex, wrap_angle
+from formation_mj.geometry import (
+    FleetGeometry,
+    GridTables,
+    ObstacleIndex,
+    grid_tables,
+    nearest_by_gap,
+    wrap1,
+    wrap_angle,
+)
 from formation_mj.scene import (
     FleetIndex,
     PhysicalVariation,
@@ -94,11 +102,64 @@ class Plant(Protocol):
         ...
 
 
+@njit(cache=True)
+def _all_finite(a: np.ndarray) -> bool:
+    """No NaN or inf in ``a`` (one compiled pass, no temporary)."""
+    for v in a.flat:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _gather_poses(qpos: np.ndarray, index: np.ndarray, out: np.ndarray) -> None:
+    """out[i] = qpos[index[i]] (x [m], y [m], yaw [rad]), the yaw wrapped to (-pi, pi]."""
+    for i in range(index.shape[0]):
+        out[i, 0] = qpos[index[i, 0]]
+        out[i, 1] = qpos[index[i, 1]]
+        out[i, 2] = wrap1(qpos[index[i, 2]])
+
+
+@njit(cache=True)
+def _safe_periods(qpos: np.ndarray, qvel: np.ndarray, qpos_pose: np.ndarray,
+                  qvel_xy: np.ndarray, footprint: np.ndarray, obstacles: GridTables,
+                  accel: float, period: float, slack: float) -> int:
+    """:meth:`MujocoPlant._safe_periods` on the raw arrays (see there); ``slack`` [m]."""
+    n = qpos_pose.shape[0]
+    x, y, speed = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        x[i], y[i] = qpos[qpos_pose[i, 0]], qpos[qpos_pose[i, 1]]
+        speed[i] = np.hypot(qvel[qvel_xy[i, 0]], qvel[qvel_xy[i, 1]])
+    horizon = np.inf
+    if obstacles[0].size:
+        for i in range(n):
+            gap, _ = nearest_by_gap(obstacles, x[i], y[i])
+            gap = max(gap - footprint[i] - slack, 0.0)
+            # (v + a T) T = gap  ->  T = (-v + sqrt(v^2 + 4 a gap)) / (2 a)
+            t = (np.sqrt(speed[i] * speed[i] + 4.0 * accel * gap) - speed[i]) / (2.0 * accel)
+            horizon = min(horizon, t)
+    if n >= 2:
+        # Centre distances to the nearest other robot, against the largest
+        # footprint and speed (only more conservative).
+        robots = grid_tables(x, y, np.zeros(n), n <= 32, 0.0)
+        fp_max, v_max = footprint.max(), speed.max()
+        for i in range(n):
+            dist, _ = nearest_by_gap(robots, x[i], y[i], i, 0.0)
+            gap = max(dist - footprint[i] - fp_max - slack, 0.0)
+            # (v_i + v_max) T + 2 a T^2 = gap
+            v = speed[i] + v_max
+            t = (np.sqrt(v * v + 8.0 * accel * gap) - v) / (4.0 * accel)
+            horizon = min(horizon, t)
+    if not np.isfinite(horizon):
+        return 1 << 30
+    return int(horizon // period)
+
+
 def _checked_command(wheel_cmd: np.ndarray, n: int) -> np.ndarray:
     cmd = np.asarray(wheel_cmd, dtype=float)
     if cmd.shape != (n, 2):
         raise ValueError(f"wheel_cmd must have shape ({n}, 2), got {cmd.shape}")
-    if not np.isfinite(cmd).all():
+    if not _all_finite(cmd):
         raise ValueError(f"wheel_cmd must be finite, got {cmd}")
     return cmd
 
@@ -173,6 +234,7 @@ class MujocoPlant:
         self._act = index.actuator.reshape(-1)
         self._collector = ContactCollector(geometric=False)
         self._warnings = self._warning_counts()
+        self._warning_total = int(data.warning.number.sum())
         self._obstacles = ObstacleIndex(geometry.obstacle_centers, geometry.obstacle_radii)
         self._screen_until = 0
         wheels = index.geom_entity < 0  # not a bumper / obstacle: floor, wheels, visuals
@@ -180,8 +242,9 @@ class MujocoPlant:
         #: Bound on a robot's planar acceleration without contacts [m/s^2]:
         #: twice the traction limit mu_max * g.
         self.accel_bound = 2.0 * max(mu_max, 1e-3) * float(np.linalg.norm(model.opt.gravity))
+        self._qpos_pose = np.ascontiguousarray(index.qpos_pose, dtype=np.int64)
         self._qpos_xy = index.qpos_pose[:, :2]
-        self._qvel_xy = index.qvel_pose[:, :2]
+        self._qvel_xy = np.ascontiguousarray(index.qvel_pose[:, :2], dtype=np.int64)
 
     @property
     def time(self) -> float:
@@ -190,8 +253,8 @@ class MujocoPlant:
 
     def poses(self) -> np.ndarray:
         """Poses (n, 3) from qpos: x [m], y [m], phi [rad] wrapped to (-pi, pi]."""
-        q = self.data.qpos[self.index.qpos_pose]
-        q[:, 2] = wrap_angle(q[:, 2])
+        q = np.empty((self.geometry.n_robots, 3))
+        _gather_poses(self.data.qpos, self._qpos_pose, q)
         return q
 
     def wheel_speeds(self) -> np.ndarray:
@@ -199,8 +262,7 @@ class MujocoPlant:
         return self.data.qvel[self.index.qvel_wheel]
 
     def _warning_counts(self) -> tuple[int, ...]:
-        w = self.data.warning
-        return tuple(w[i].number for i in range(len(_WARNING_NAMES)))
+        return tuple(self.data.warning.number[: len(_WARNING_NAMES)].tolist())
 
     def _safe_periods(self) -> int:
         """Whole control periods from now during which no two entities can touch.
@@ -208,42 +270,16 @@ class MujocoPlant:
         Each robot travels at most (v + A·T)·T in a time T (a robot's planar
         speed grows by at most A = :attr:`accel_bound` per second without
         contacts); a pair can touch only once its gap is within the sum of
-        the two reaches. The nearest obstacle per robot comes from a k-d tree
-        in large scenes; robot pairs are checked against the largest speed
-        and footprint, which only makes the screen more conservative.
+        the two reaches. The nearest obstacle and the nearest other robot come
+        from the grid index (:func:`formation_mj.geometry.nearest_by_gap`);
+        robot pairs are checked against the largest speed and footprint,
+        which only makes the screen more conservative.
         0 means a contact is possible within the next period.
         """
         d = self.data
-        g = self.geometry
-        a = self.accel_bound
-        xy = d.qpos[self._qpos_xy]
-        vel = d.qvel[self._qvel_xy]
-        speed = np.hypot(vel[:, 0], vel[:, 1])
-        slack = 1e-3
-        horizon = np.inf
-        if g.n_obstacles:
-            gap, _ = self._obstacles.nearest(xy)
-            gap = gap - g.footprint_radius - slack
-            # (v + a T) T = gap  ->  T = (-v + sqrt(v^2 + 4 a gap)) / (2 a)
-            t = (np.sqrt(speed * speed + 4.0 * a * np.maximum(gap, 0.0)) - speed) / (2.0 * a)
-            horizon = float(t.min())
-        n = g.n_robots
-        if n >= 2:
-            if n <= 32:
-                diff = xy[None, :, :] - xy[:, None, :]
-                dist = np.hypot(diff[..., 0], diff[..., 1])
-                np.fill_diagonal(dist, np.inf)
-                nearest = dist.min(axis=1)
-            else:
-                nearest = cKDTree(xy).query(xy, k=2)[0][:, 1]
-            gap = nearest - g.footprint_radius - float(g.footprint_radius.max()) - slack
-            # (v_i + v_max) T + 2 a T^2 = gap
-            v = speed + float(speed.max())
-            t = (np.sqrt(v * v + 8.0 * a * np.maximum(gap, 0.0)) - v) / (4.0 * a)
-            horizon = min(horizon, float(t.min()))
-        if not np.isfinite(horizon):
-            return 1 << 30
-        return int(horizon // self.control_period)
+        return _safe_periods(d.qpos, d.qvel, self._qpos_pose, self._qvel_xy,
+                             self.geometry.footprint_radius, self._obstacles.tables,
+                             self.accel_bound, self.control_period, 1e-3)
 
     def step(self, wheel_cmd: np.ndarray) -> None:
         """Apply wheel commands and advance one control period.
@@ -278,19 +314,30 @@ class MujocoPlant:
         geom_entity = self.index.geom_entity
         collector = self._collector
         step = mujoco.mj_step
-        for j in range(self.n_substeps):
-            step(m, d)
-            if watch and d.ncon:
-                con = d.contact
-                found = classify_contacts(con.geom, con.dist, con.pos, geom_entity)
-                if found is not None:
-                    collector.add((base + j) * dt, *found)
+        if not watch:  # the screen proved no contact possible: one call for the period
+            step(m, d, self.n_substeps)
+        else:
+            for j in range(self.n_substeps):
+                step(m, d)
+                if d.ncon:
+                    con = d.contact
+                    found = classify_contacts(con.geom, con.dist, con.pos, geom_entity)
+                    if found is not None:
+                        collector.add((base + j) * dt, *found)
         t0, t1 = self.time, (self._periods + 1) * self.control_period
         self._periods += 1
         self._check_state(t0, t1)
 
     def _check_state(self, t0: float, t1: float) -> None:
+        if int(self.data.warning.number.sum()) != self._warning_total:
+            self._raise_warnings(t0, t1)
+        d = self.data
+        if not (_all_finite(d.qpos) and _all_finite(d.qvel)):
+            raise PhysicsError(f"non-finite state at t = {t1:.6g} s (qpos or qvel)")
+
+    def _raise_warnings(self, t0: float, t1: float) -> None:
         counts = self._warning_counts()
+        self._warning_total = int(self.data.warning.number.sum())
         if counts != self._warnings:
             fired = [
                 f"{_WARNING_NAMES[i]} x{new - old} ({self._describe(i)})"
@@ -303,9 +350,6 @@ class MujocoPlant:
                 + ", ".join(fired)
                 + " (MuJoCo has reset the data; the run is invalid)"
             )
-        d = self.data
-        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            raise PhysicsError(f"non-finite state at t = {t1:.6g} s (qpos or qvel)")
 
     def _describe(self, warning: int) -> str:
         """Where a warning points: joint of the dof / qpos index it reports."""
