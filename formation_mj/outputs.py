@@ -71,7 +71,9 @@ def timeseries_table(rec: Record, robot_names: tuple[str, ...]) -> Any:
 
     r = rec.trimmed()
     steps, n = r.steps, len(robot_names)
-    mode = np.where(r.convoy <= 0.0, "formation", np.where(r.convoy >= 1.0, "convoy", "ramp"))
+    # Mode labels by index (0 formation, 1 ramp, 2 convoy), the string column
+    # taken from them: numpy strings would be converted to Arrow one by one.
+    mode = np.where(r.convoy <= 0.0, 0, np.where(r.convoy >= 1.0, 2, 1)).astype(np.int8)
     cols: dict[str, Any] = {
         "t": pa.array(np.repeat(r.t, n)),
         "robot": pa.DictionaryArray.from_arrays(
@@ -80,7 +82,7 @@ def timeseries_table(rec: Record, robot_names: tuple[str, ...]) -> Any:
     for name in TIMESERIES_COLUMNS:
         cols[name] = pa.array(r.series[name].reshape(-1))
     cols["saturated"] = pa.array(r.saturated.reshape(-1))
-    cols["mode"] = pa.array(np.repeat(mode, n).astype(str))
+    cols["mode"] = pa.array(["formation", "ramp", "convoy"]).take(np.repeat(mode, n))
     return pa.table(cols)
 
 

@@ -166,6 +166,99 @@ def test_scene_shows_obstacles_bodies_and_paths(run_dir):
         assert ents["mode"].texts[0].text == "formation"
 
 
+def _file_order(path: Path) -> tuple[list, list, list]:
+    """Schemas, channels and messages of an MCAP file's data section, in file order."""
+    from mcap.records import Channel, DataEnd, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas, channels, messages = [], [], []
+    with open(path, "rb") as f:
+        for record in StreamReader(f, skip_magic=False, emit_chunks=False).records:
+            if isinstance(record, DataEnd):  # the summary repeats schemas and channels
+                break
+            if isinstance(record, Schema):
+                schemas.append(record)
+            elif isinstance(record, Channel):
+                channels.append(record)
+            elif isinstance(record, Message):
+                messages.append(record)
+    return schemas, channels, messages
+
+
+def _assert_protobuf_and_mcap_bytes(path: Path, chunk_steps: int, out: Path) -> None:
+    """Every message is what protobuf serializes, the file what ``mcap.writer.Writer`` writes.
+
+    The messages are decoded and serialized again by protobuf; the same
+    header, schemas, metadata, channels and messages written again with
+    mcap's own writer (a chunk closed by ``flush()`` every ``chunk_steps``
+    steps) give the same bytes (written to ``out``).
+    """
+    import importlib
+
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+    from mcap_protobuf.schema import register_schema
+
+    schemas, channels, messages = _file_order(path)
+    cls = {s.id: getattr(importlib.import_module(
+        f"foxglove_schemas_protobuf.{s.name.split('.')[-1]}_pb2"), s.name.split(".")[-1])
+        for s in schemas}
+    schema_of = {c.id: c.schema_id for c in channels}
+    for m in messages:
+        assert cls[schema_of[m.channel_id]].FromString(m.data).SerializeToString() == m.data
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        metadata = [(md.name, md.metadata) for md in reader.iter_metadata()]
+    with open(out, "wb") as f:
+        w = Writer(f, chunk_size=1 << 40, compression=CompressionType.ZSTD)
+        w.start(profile=header.profile, library=header.library)
+        assert [register_schema(w, cls[s.id]) for s in schemas] == [s.id for s in schemas]
+        for name, data in metadata:
+            w.add_metadata(name, data)
+        for c in channels:
+            assert w.register_channel(topic=c.topic, message_encoding=c.message_encoding,
+                                      schema_id=c.schema_id, metadata=c.metadata) == c.id
+        per_chunk = chunk_steps * len(channels)
+        for i, m in enumerate(messages):
+            w.add_message(m.channel_id, m.log_time, m.data, m.publish_time, m.sequence)
+            if (i + 1) % per_chunk == 0:
+                w.flush()
+        w.finish()
+    assert out.read_bytes() == path.read_bytes()
+
+
+def test_the_bytes_are_those_of_protobuf_and_the_mcap_writer(run_dir, tmp_path):
+    _assert_protobuf_and_mcap_bytes(run_dir / "run.mcap", 100, tmp_path / "rewritten.mcap")
+
+
+def test_zeros_and_non_finite_values_are_written_as_protobuf_does(tmp_path):
+    """Proto3 leaves out +0.0 of plain doubles, keeps -0.0, NaN, inf and set optionals."""
+    from formation_mj.scenario import load_scenario
+    from formation_mj.simulation import prepare, simulate
+    from formation_mj.sinks.mcap_log import McapSink
+
+    sc = load_scenario(SCENARIOS / "paper.toml", plant="kinematic",
+                       overrides={"duration": 1.5})
+    prep = prepare(sc)
+    rec = simulate(prep)
+    rng = np.random.default_rng(0)
+    special = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324])
+    for arr in rec.series.values():
+        hit = rng.random(arr.shape) < 0.05
+        arr[hit] = rng.choice(special, int(hit.sum()))
+    rec.convoy[rng.random(rec.steps) < 0.1] = 0.5
+    rec.saturated[rng.random(rec.saturated.shape) < 0.3] = True
+    steps = rec.steps
+    sink = McapSink(tmp_path / "special.mcap", prep, chunk_period=0.37)
+    with np.errstate(invalid="ignore"):  # sin/cos of an infinite heading
+        for k in range(steps):
+            rec.steps = k + 1
+            sink.on_step(k, rec)
+        sink.close(rec)
+    _assert_protobuf_and_mcap_bytes(tmp_path / "special.mcap", 37, tmp_path / "rewritten.mcap")
+
+
 def test_same_run_same_bytes(run_dir, tmp_path):
     again = _run(tmp_path / "again")
     assert (again / "run.mcap").read_bytes() == (run_dir / "run.mcap").read_bytes()

@@ -146,6 +146,38 @@ def test_logged_values_equal_the_parquet_values(run_dir):
             [ts["x"][mine], ts["y"][mine]]), atol=1e-5)
 
 
+@pytest.mark.parametrize("steps", [0, 1, 50])
+def test_path_strips_are_what_rerun_makes_of_the_segments(steps):
+    import rerun as rr
+
+    from formation_mj.sinks.rerun_log import _segment_strips, _segments
+
+    x, y = np.random.default_rng(steps).normal(size=(2, steps))
+    ours = rr.components.LineStrip3DBatch(_segment_strips(x, y)).as_arrow_array()
+    theirs = rr.components.LineStrip3DBatch(_segments(x, y)).as_arrow_array()
+    assert ours.type == theirs.type
+    assert ours.equals(theirs)
+
+
+def test_mode_label_shows_the_blend_while_ramping(tmp_path):
+    from formation_mj.metrics import compute_metrics
+    from formation_mj.scenario import load_scenario
+    from formation_mj.simulation import prepare, simulate
+    from formation_mj.sinks.rerun_log import write_rrd
+
+    prep = prepare(load_scenario(SCENARIOS / "paper.toml", plant="kinematic",
+                                 overrides={"duration": 0.5}))
+    rec = simulate(prep)
+    rec.convoy[:] = np.linspace(-0.5, 1.5, rec.steps)
+    write_rrd(tmp_path / "run.rrd", prep, rec, compute_metrics(prep, rec))
+    labels = [row[0] for row in _temporal(tmp_path / "run.rrd")["/world/mode"][
+        "Points3D:labels"].to_pylist()]
+    expected = ["formation" if v <= 0 else "convoy" if v >= 1 else f"ramp λ={v:.2f}"
+                for v in rec.convoy]
+    assert labels == expected
+    assert sum(s.startswith("ramp λ=") for s in labels) > 10
+
+
 def test_obstacles_come_from_the_model(run_dir):
     metrics = json.loads((run_dir / "metrics.json").read_text())
     static = {e: t for e, s, t in _content(run_dir / "run.rrd") if s}

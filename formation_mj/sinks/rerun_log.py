@@ -164,6 +164,23 @@ def _segments(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return seg
 
 
+def _segment_strips(x: np.ndarray, y: np.ndarray) -> Any:
+    """:func:`_segments` as a LineStrip3D Arrow array, one two-point strip per step.
+
+    The array rerun would build from the (steps, 2, 3) segments, made at once
+    (rerun's own conversion loops over the strips in Python).
+    """
+    import pyarrow as pa
+    import rerun as rr
+
+    seg = _segments(x, y)
+    strip = rr.components.LineStrip3DBatch(seg[:0]).as_arrow_array().type
+    points = pa.FixedSizeListArray.from_arrays(
+        np.ascontiguousarray(seg, dtype=np.float32).reshape(-1), type=strip.value_type)
+    return pa.ListArray.from_arrays(np.arange(0, 2 * len(seg) + 1, 2, dtype=np.int32), points,
+                                    type=strip)
+
+
 def _log_static(rec: Any, prep: Prepared, r: Record, shapes: SceneShapes) -> None:
     import rerun as rr
 
@@ -255,10 +272,10 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any]) 
                              quaternion=yaw_quaternions(s["phi"][:, i])))
         rec.send_columns(f"world/robots/{name}/path", indexes=[time],
                          columns=rr.LineStrips3D.columns(
-                             strips=_segments(s["x"][:, i], s["y"][:, i])))
+                             strips=_segment_strips(s["x"][:, i], s["y"][:, i])))
         rec.send_columns(f"world/robots/{name}/reference", indexes=[time],
                          columns=rr.LineStrips3D.columns(
-                             strips=_segments(s["ref_x"][:, i], s["ref_y"][:, i])))
+                             strips=_segment_strips(s["ref_x"][:, i], s["ref_y"][:, i])))
         if i > 0:
             rec.send_columns(f"world/robots/{name}/slot", indexes=[time],
                              columns=rr.Points3D.columns(positions=np.column_stack(
@@ -266,11 +283,12 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any]) 
                                   np.full(n, _PATH_Z)])))
     # The mode, as a label above the leader.
     modes = mode_names(r.convoy)
-    label = np.where(modes == "ramp", np.char.add("ramp λ=", np.char.mod("%.2f", r.convoy)),
-                     modes)
+    labels = modes.tolist()
+    for k in np.flatnonzero(modes == "ramp"):  # few steps: format only those
+        labels[k] = f"ramp λ={r.convoy[k]:.2f}"
     rec.send_columns("world/mode", indexes=[time], columns=rr.Points3D.columns(
         positions=np.column_stack([s["x"][:, 0], s["y"][:, 0], np.full(n, 0.45)]),
-        labels=[str(v) for v in label]))
+        labels=labels))
     # Contact events at their start, and the event log.
     events = metrics.get("contacts", [])
     if events:
