@@ -78,17 +78,6 @@ def _noise_json(prep: Prepared) -> dict[str, Any]:
     return out
 
 
-def _time_chunks(k: int, per_step: int, budget: int = 1 << 21) -> list[slice]:
-    """Slices of ``range(k)`` holding at most ``budget`` (step x pair) elements each.
-
-    The pairwise metrics below are exact per step; chunking over time only
-    bounds their memory (N = 100 robots with 200 obstacles have 25 k pairs
-    per step).
-    """
-    size = max(1, budget // max(per_step, 1))
-    return [slice(i, min(i + size, k)) for i in range(0, k, size)]
-
-
 def _poses_with_final(rec: Record, period: float) -> tuple[np.ndarray, np.ndarray]:
     """Times (k,) [s] and planar positions (k, n, 2) [m] at every control step + the end."""
     xy = np.stack([rec.series["x"], rec.series["y"]], axis=-1)
@@ -99,13 +88,20 @@ def _poses_with_final(rec: Record, period: float) -> tuple[np.ndarray, np.ndarra
     return t, xy
 
 
-def bumper_height() -> float:
-    """z of the robots' bumper centre [m], read from the compiled robot model."""
-    from formation_mj.scene import compile_scene
+def bumper_height(prep: Prepared | None = None) -> float:
+    """z of the robots' bumper centre [m], read from the compiled robot model.
 
-    model, data = compile_scene(["r"], np.zeros((1, 3)), np.ones(1), np.zeros((0, 2)),
-                                np.zeros(0), 0.002)
-    return float(data.geom_xpos[model.geom("r/bumper").id, 2])
+    With ``prep``, from its geometry (:func:`formation_mj.scene.fleet_geometry`
+    read it from the scene both plants compile); without, from a one-robot
+    scene compiled for the purpose.
+    """
+    if prep is not None:
+        return float(prep.geometry.bumper_height[0])
+    from formation_mj.scene import compile_scene, fleet_geometry
+
+    model, _ = compile_scene(["r"], np.zeros((1, 3)), np.ones(1), np.zeros((0, 2)),
+                             np.zeros(0), 0.002)
+    return float(fleet_geometry(model, ["r"], []).bumper_height[0])
 
 
 def geometric_overlap_samples(t: np.ndarray, xy: np.ndarray, footprint: np.ndarray,
@@ -196,50 +192,45 @@ def geometric_overlap_events(prep: Prepared, rec: Record) -> list[dict]:
     samples = geometric_overlap_samples(
         t, xy, np.asarray(g.footprint_radius, dtype=float),
         np.asarray(g.obstacle_centers, dtype=float).reshape(-1, 2),
-        np.asarray(g.obstacle_radii, dtype=float), bumper_height())
+        np.asarray(g.obstacle_radii, dtype=float), bumper_height(prep))
     return merge_events(samples, g.entity_names, gap=1.5 * period)
 
 
 def _closest(prep: Prepared, rec: Record) -> tuple[list[dict | None], list[dict | None],
                                                     np.ndarray]:
     """Per robot: closest obstacle and closest robot over the control steps,
-    and each robot's smallest gap to another robot (n,) [m]."""
+    and each robot's smallest gap to another robot (n,) [m].
+
+    The gaps are the recorded ``d_to`` / ``d_tv`` series (eqs. 6-7 on the
+    true poses, by gap, exact at every step); only the step where a robot's
+    minimum occurs is searched again for the object's name: O(steps x robots).
+    """
     g = prep.geometry
     s = rec.series
     n = g.n_robots
     fp = np.asarray(g.footprint_radius, dtype=float)
-    xy = np.stack([s["x"], s["y"]], axis=-1)  # (k, n, 2)
     obst: list[dict | None] = [None] * n
     robot: list[dict | None] = [None] * n
     min_gap = np.full(n, np.inf)
     if rec.steps == 0:
         return obst, robot, min_gap
+    xy = np.stack([s["x"], s["y"]], axis=-1)  # (k, n, 2)
     idx = np.arange(n)
     if g.n_obstacles:
-        # Nearest obstacle by gap at every (step, robot), exact (geometry.ObstacleIndex).
+        kk = np.argmin(s["d_to"], axis=0)
         index = ObstacleIndex(g.obstacle_centers, g.obstacle_radii)
-        gap, j = index.nearest(xy.reshape(-1, 2))
-        gap = gap.reshape(-1, n) - fp[None, :]
-        j = j.reshape(-1, n)
-        kk = np.argmin(gap, axis=0)
+        _, j = index.nearest(xy[kk, idx])
         for i in range(n):
-            obst[i] = {"name": g.obstacle_names[j[kk[i], i]], "t_s": _f(rec.t[kk[i]]),
-                       "clearance_m": _f(gap[kk[i], i])}
+            obst[i] = {"name": g.obstacle_names[j[i]], "t_s": _f(rec.t[kk[i]]),
+                       "clearance_m": _f(s["d_to"][kk[i], i])}
     if n > 1:
-        at = np.zeros((n, 2), dtype=np.intp)  # (step, other robot)
-        for sl in _time_chunks(rec.steps, n * n):
-            d = xy[sl, :, None, :] - xy[sl, None, :, :]
-            gap = np.hypot(d[..., 0], d[..., 1]) - fp[None, :, None] - fp[None, None, :]
-            gap[:, idx, idx] = np.inf
-            flat = gap.transpose(1, 0, 2).reshape(n, -1)
-            j = np.argmin(flat, axis=1)
-            val = flat[idx, j]
-            better = val < min_gap
-            min_gap = np.where(better, val, min_gap)
-            kk, oo = np.unravel_index(j, (sl.stop - sl.start, n))
-            at[better] = np.stack([kk + sl.start, oo], axis=1)[better]
+        kk = np.argmin(s["d_tv"], axis=0)
+        min_gap = s["d_tv"][kk, idx].copy()
         for i in range(n):
-            robot[i] = {"name": g.robot_names[at[i, 1]], "t_s": _f(rec.t[at[i, 0]]),
+            d = xy[kk[i]] - xy[kk[i], i]
+            gap = np.hypot(d[:, 0], d[:, 1]) - fp - fp[i]
+            gap[i] = np.inf
+            robot[i] = {"name": g.robot_names[int(np.argmin(gap))], "t_s": _f(rec.t[kk[i]]),
                         "gap_m": _f(min_gap[i])}
     return obst, robot, min_gap
 

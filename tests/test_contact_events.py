@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import MINIMAL
+from conftest import MINIMAL, SCENARIOS
 
 from formation_mj.contacts import ContactSamples, GeometricOverlaps, merge_events
 from formation_mj.metrics import (
@@ -20,7 +20,7 @@ from formation_mj.metrics import (
     geometric_overlap_samples,
 )
 from formation_mj.plants import MujocoPlant
-from formation_mj.scenario import parse_scenario
+from formation_mj.scenario import load_scenario, parse_scenario
 from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
 from formation_mj.simulation import prepare, simulate
 
@@ -193,3 +193,12 @@ def test_closest_approach_is_where_the_gap_is_smallest(swap_runs):
         assert c["name"] == "obstacle1"
         assert c["clearance_m"] == pytest.approx(r[name]["min_obstacle_clearance_m"], abs=1e-9)
         assert c["clearance_m"] == pytest.approx(float(s["d_to"][:, i].min()), abs=1e-9)
+
+
+def test_bumper_height_is_the_same_from_every_scene():
+    """The run's geometry (any plant, any scene) and a one-robot scene agree."""
+    one = bumper_height()
+    for plant in ("mujoco", "kinematic"):
+        prep = prepare(load_scenario(SCENARIOS / "paper.toml", overrides={"plant": plant}))
+        np.testing.assert_array_equal(prep.geometry.bumper_height, np.full(3, one))
+        assert bumper_height(prep) == one
