@@ -24,7 +24,13 @@ Keys written by ``--json`` (see README "Performance"):
 ``scaling``
     N = 3, 10, 30, 100 robots (a leader and N-1 followers in a generated
     grid formation) among 2N obstacles: bare and closed-loop seconds, their
-    ratio, and controller (non-physics) time per control step.
+    ratio, and the controller time per control step: everything in
+    ``simulate`` but ``plant.step`` (reading the plant, the compiled control
+    step, recording), metrics excluded.
+``jit_warmup_s``
+    The process's first (short) simulate, before any repetition: loading
+    the numba-compiled kernels from their cache, or compiling them on a
+    fresh install.
 ``peak_rss_mb``
     Peak resident memory of a child process running the N = 100 case for
     60 s of simulated time.
@@ -74,10 +80,11 @@ def bare_seconds(sc: Scenario) -> float:
     m, d = plant.model, plant.data
     d.ctrl[:] = 5.0
     steps = sc.n_steps * sc.n_substeps
-    step = mujoco.mj_step
+    # One call for every step: no Python between the physics steps at all
+    # (the closed loop calls mj_step once per control period, or per physics
+    # step while a contact is possible).
     t0 = time.perf_counter()
-    for _ in range(steps):
-        step(m, d)
+    mujoco.mj_step(m, d, steps)
     return time.perf_counter() - t0
 
 
@@ -97,8 +104,8 @@ class _TimedPlant:
         self.step_s += time.perf_counter() - t0
 
 
-def closed_loop(sc: Scenario) -> tuple[float, float]:
-    """(seconds for simulate + metrics, seconds of it spent in plant.step)."""
+def closed_loop(sc: Scenario) -> tuple[float, float, float]:
+    """(seconds for simulate + metrics, of it in plant.step, of it in compute_metrics)."""
     from formation_mj.metrics import compute_metrics
     from formation_mj.simulation import Prepared, prepare, simulate
 
@@ -107,8 +114,10 @@ def closed_loop(sc: Scenario) -> tuple[float, float]:
     prep = Prepared(sc, timed, prep.trajectory)  # type: ignore[arg-type]
     t0 = time.perf_counter()
     rec = simulate(prep)
+    t1 = time.perf_counter()
     compute_metrics(prep, rec)
-    return time.perf_counter() - t0, timed.step_s
+    t2 = time.perf_counter()
+    return t2 - t0, timed.step_s, t2 - t1
 
 
 def with_sinks(sc: Scenario, out: Path) -> tuple[float, float]:
@@ -234,7 +243,9 @@ def scaling(ns: tuple[int, ...], duration: float, reps: int) -> list[dict[str, A
         bare = _median(lambda sc=sc: bare_seconds(sc), reps)
         runs = [closed_loop(sc) for _ in range(reps)]
         loop = statistics.median(r[0] for r in runs)
-        ctrl = statistics.median(r[0] - r[1] for r in runs)
+        # Everything in simulate but the physics: reading the plant, the
+        # compiled control step, recording (the metrics afterwards excluded).
+        ctrl = statistics.median(r[0] - r[1] - r[2] for r in runs)
         out.append({
             "n_robots": n, "n_obstacles": 2 * n, "sim_time_s": duration,
             "bare_s": bare, "closed_loop_s": loop, "ratio": loop / bare,
@@ -263,6 +274,11 @@ def run_bench(quick: bool) -> dict[str, Any]:
     if quick:
         paper = load_scenario(_paper_path(), overrides={"duration": 8.0})
     reps = 3 if quick else 5
+    # The first simulate of a process loads (or, on a fresh install, compiles)
+    # the numba kernels: timed on its own, outside every repetition below.
+    t0 = time.perf_counter()
+    closed_loop(load_scenario(_paper_path(), overrides={"duration": 0.1}))
+    warmup = time.perf_counter() - t0
     bare = _median(lambda: bare_seconds(paper), reps)
     loops = [closed_loop(paper)[0] for _ in range(reps)]
     loop = statistics.median(loops)
@@ -282,6 +298,7 @@ def run_bench(quick: bool) -> dict[str, Any]:
         "with_sinks_over_bare": sinks_s / bare,
         "figures_s": figures_s,
         "real_time_factor": paper.duration / loop,
+        "jit_warmup_s": warmup,
     }
     result.update(fuzzy_numbers(n_inputs=1000 if quick else 10_000, batch=100,
                                 n_sk=50 if quick else 300))
@@ -316,6 +333,7 @@ def print_table(r: dict[str, Any]) -> None:
         ("with_sinks_over_bare", f"{r['with_sinks_over_bare']:.2f}", "<= 3.0"),
         ("figures_s", f"{r['figures_s']:.3f}", ""),
         ("real_time_factor", f"{r['real_time_factor']:.1f}", ""),
+        ("jit_warmup_s (first simulate)", f"{r['jit_warmup_s']:.2f}", ""),
         ("fuzzy_per_eval_us", f"{r['fuzzy_per_eval_us']:.2f}", ""),
         ("skfuzzy_per_eval_us", f"{r['skfuzzy_per_eval_us']:.0f}", ""),
         ("fuzzy_speedup_vs_skfuzzy", f"{r['fuzzy_speedup_vs_skfuzzy']:.0f}", ">= 50"),

@@ -11,7 +11,7 @@ from formation_mj.cli import main
 KEYS = {
     "bare_physics_s", "closed_loop_s", "closed_loop_over_bare", "with_sinks_over_bare",
     "figures_s", "real_time_factor", "fuzzy_per_eval_us", "skfuzzy_per_eval_us",
-    "fuzzy_speedup_vs_skfuzzy", "fuzzy_max_abs_diff", "scaling", "peak_rss_mb",
+    "fuzzy_speedup_vs_skfuzzy", "fuzzy_max_abs_diff", "scaling", "peak_rss_mb", "jit_warmup_s",
 }
 
 
