@@ -10,22 +10,25 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Map angles [rad] to (-pi, pi]; angles already in range are returned unchanged."""
-    a = np.asarray(a, dtype=float)
-    inside = (a > -np.pi) & (a <= np.pi)
-    return np.where(inside, a, np.pi - np.mod(np.pi - a, 2.0 * np.pi))
+from numba import njit, vectorize
 
 
 @njit(cache=True)
 def wrap1(a: float) -> float:
-    """:func:`wrap_angle` of one angle [rad], for compiled kernels (same arithmetic)."""
+    """Map one angle [rad] to (-pi, pi]; an angle already in range is returned unchanged."""
     if -np.pi < a <= np.pi:
         return a
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+@vectorize(["float64(float64)"], cache=True)
+def _wrap_ufunc(a: float) -> float:
+    return wrap1(a)
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """:func:`wrap1` element-wise (same arithmetic): angles [rad] to (-pi, pi]."""
+    return _wrap_ufunc(np.asarray(a, dtype=float))
 
 
 @dataclass(frozen=True)

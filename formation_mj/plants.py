@@ -243,7 +243,6 @@ class MujocoPlant:
         #: twice the traction limit mu_max * g.
         self.accel_bound = 2.0 * max(mu_max, 1e-3) * float(np.linalg.norm(model.opt.gravity))
         self._qpos_pose = np.ascontiguousarray(index.qpos_pose, dtype=np.int64)
-        self._qpos_xy = index.qpos_pose[:, :2]
         self._qvel_xy = np.ascontiguousarray(index.qvel_pose[:, :2], dtype=np.int64)
 
     @property

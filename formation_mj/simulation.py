@@ -291,8 +291,8 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     gains = _gain_rows(sc)
     fg = sc.control.followers
     fp = g.footprint_radius
-    gain_table = np.array([gains[name] if name in gains else
-                           (g.wheel_speed_max if name == "wmax" else fp) for name in GAIN_ROWS])
+    rows = {**gains, "wmax": g.wheel_speed_max, "footprint": fp}
+    gain_table = np.array([rows[name] for name in GAIN_ROWS])
     kp_schedule = np.array([fg.kp_min, fg.kp_max, fg.d_c1, fg.d_c2], dtype=float)
     policy = SATURATION_POLICIES[sc.control.saturation]
     oac_leader = ObstacleFuzzy(sc.control.leader.d_ko).tables

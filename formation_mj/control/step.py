@@ -31,7 +31,7 @@ from formation_mj.control.combined import cc_weights_one, combine_one, saturate_
 from formation_mj.control.fuzzy import mamdani_one
 from formation_mj.control.neighbours import nearest_obstacles_into, nearest_robots_into
 from formation_mj.control.switching import LAM, switch_update
-from formation_mj.control.ttc import scheduled_kp_one, ttc_one
+from formation_mj.control.ttc import integrate_one, scheduled_kp_one, ttc_one
 from formation_mj.geometry import wrap1
 from formation_mj.references import path_append, slot_pose_one
 
@@ -153,7 +153,6 @@ def control_step(
     for i in range(1, n):  # eq. (11)
         kp[i] = scheduled_kp_one(min(to_gap[i], tv_gap[i]), kp_schedule[0], kp_schedule[1],
                                  kp_schedule[2], kp_schedule[3])
-    policy_ = policy
     for i in range(n):
         w_lt, w_dt, e_x, e_y, active, _, _, _, _ = ttc_one(
             meas[i, 0], meas[i, 1], meas[i, 2], ref[i, 0], ref[i, 1], ref[i, 2], v_ref[i, 0],
@@ -173,10 +172,9 @@ def control_step(
         k1, k2, k3 = cc_weights_one(to_gap[i], d_tv, gains[_K1MIN, i], gains[_K2MAX, i],
                                     gains[_K3MAX, i], gains[_DKO, i], gains[_DKV, i])
         w_l, w_r = combine_one(w_lt, w_dt, dw_oac, dw_vac, k1, k2, k3)
-        w_l, w_r, sat = saturate_one(w_l, w_r, gains[_WMAX, i], policy_)
-        if active and not sat:  # anti-windup: frozen while a wheel saturates
-            e_int[i, 0] += e_x * h
-            e_int[i, 1] += e_y * h
+        w_l, w_r, sat = saturate_one(w_l, w_r, gains[_WMAX, i], policy)
+        e_int[i, 0], e_int[i, 1] = integrate_one(e_int[i, 0], e_int[i, 1], e_x, e_y, active,
+                                                 sat, h)
         cmd[i, 0], cmd[i, 1] = w_l, w_r
         r = rows[:, k, i]
         r[_X], r[_Y], r[_PHI] = truth[i, 0], truth[i, 1], truth[i, 2]

@@ -140,6 +140,19 @@ def ttc(pose: np.ndarray, ref_xy: np.ndarray, ref_phi: np.ndarray, v_ref: np.nda
     return TTCOutput(w[:, 0], w[:, 1], err, active, v_z, dphi, dz)
 
 
+@njit(cache=True)
+def integrate_one(ei_x: float, ei_y: float, e_x: float, e_y: float, active: bool,
+                  saturated: bool, dt: float) -> tuple[float, float]:
+    """One robot's e_zi [m·s] after a control period dt [s] (see :func:`integrate_error`).
+
+    The anti-windup: e_zi grows by e_z·dt only while the correction is active
+    and no wheel saturates; otherwise it is frozen.
+    """
+    if active and not saturated:
+        return ei_x + e_x * dt, ei_y + e_y * dt
+    return ei_x, ei_y
+
+
 def integrate_error(e_int: np.ndarray, out: TTCOutput, saturated: np.ndarray,
                     dt: float) -> np.ndarray:
     """Advance e_zi by e_z·dt where the correction is active and no wheel saturates.
@@ -151,8 +164,9 @@ def integrate_error(e_int: np.ndarray, out: TTCOutput, saturated: np.ndarray,
     saturated : (n,) a wheel command of robot i exceeded its limit this step.
     dt : control period [s].
     """
-    grow = out.active & ~saturated
-    return e_int + np.where(grow[:, None], out.error * dt, 0.0)
+    sat = np.broadcast_to(np.asarray(saturated, dtype=bool), out.active.shape)
+    return np.array([integrate_one(ei[0], ei[1], e[0], e[1], a, s, float(dt)) for ei, e, a, s
+                     in zip(e_int, out.error, out.active, sat, strict=True)]).reshape(-1, 2)
 
 
 @njit(cache=True)
