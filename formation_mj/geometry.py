@@ -16,7 +16,7 @@ from numba import njit, vectorize
 @njit(cache=True)
 def wrap1(a: float) -> float:
     """Map one angle [rad] to (-pi, pi]; an angle already in range is returned unchanged."""
-    if -np.pi < a <= np.pi:
+    if a != a or -np.pi < a <= np.pi:  # NaN in, NaN out (no FP warning); in range
         return a
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
