@@ -55,6 +55,8 @@ import numpy as np
 
 from formation_mj.scenario import Scenario, load_scenario, parse_scenario
 
+#: The ``tool`` key of every ``--json`` file (how it is recognised as ours).
+BENCH_TOOL = "formation-mj bench"
 PAPER = Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"
 
 
@@ -287,6 +289,7 @@ def run_bench(quick: bool) -> dict[str, Any]:
     sinks_s = statistics.median(s[0] for s in sinks)
     figures_s = statistics.median(s[1] for s in sinks)
     result: dict[str, Any] = {
+        "tool": BENCH_TOOL,
         "machine": {"cpus": _cpu_count(), "platform": platform.platform(),
                     "python": platform.python_version(), "processor": platform.processor()},
         "quick": quick,
@@ -351,11 +354,20 @@ def print_table(r: dict[str, Any]) -> None:
     Console().print(t)
 
 
+def is_our_json(head: bytes) -> bool:
+    """Whether a file starting with ``head`` is a ``--json`` file this command wrote."""
+    return f'"tool": "{BENCH_TOOL}"'.encode() in head
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
+    from formation_mj.outputs import atomic_write, check_output_file
+
+    if args.json:  # before the benchmark runs
+        check_output_file(args.json, args.overwrite, "--json", is_our_json)
     result = run_bench(quick=args.quick)
     print_table(result)
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        atomic_write(Path(args.json), (json.dumps(result, indent=2) + "\n").encode())
     return 0
 
 
@@ -364,4 +376,6 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("bench", help="measure the closed loop against bare MuJoCo stepping")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     p.add_argument("--quick", action="store_true", help="reduced version (< 30 s)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace --json FILE even if formation-mj did not write it")
     p.set_defaults(func=cmd_bench)

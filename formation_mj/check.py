@@ -310,13 +310,28 @@ def junit_xml(results: Sequence[CheckResult], name: str = "formation-mj check") 
     return root
 
 
+#: The start of the root element of every report :func:`write_junit` writes.
+JUNIT_ROOT = b'<testsuites name="formation-mj check"'
+
+
+def is_our_junit(head: bytes) -> bool:
+    """Whether a file starting with ``head`` is a report :func:`write_junit` wrote."""
+    return JUNIT_ROOT in head
+
+
 def write_junit(path: str | Path, results: Sequence[CheckResult]) -> None:
-    """Write :func:`junit_xml` to ``path`` (UTF-8, with an XML declaration)."""
+    """Write :func:`junit_xml` to ``path`` (UTF-8, with an XML declaration), atomically."""
+    import io
+
+    from formation_mj.outputs import atomic_write
+
     tree = ET.ElementTree(junit_xml(results))
     ET.indent(tree)
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    tree.write(p, encoding="utf-8", xml_declaration=True)
+    buf = io.BytesIO()
+    tree.write(buf, encoding="utf-8", xml_declaration=True)
+    atomic_write(p, buf.getvalue())
 
 
 def parse_sets(items: Sequence[str] | None, source: str = "--set") -> dict[str, Any]:
@@ -332,7 +347,11 @@ def parse_sets(items: Sequence[str] | None, source: str = "--set") -> dict[str, 
 
 def cmd_check(args: Any) -> int:
     """The ``check`` subcommand (arguments from :func:`add_parser`)."""
+    from formation_mj.outputs import check_output_file
+
     overrides = parse_sets(args.set)
+    if args.junit:  # before anything runs: an unwritable report is a usage error
+        check_output_file(args.junit, args.overwrite, "--junit", is_our_junit)
     scenarios = discover(args.paths, overrides=overrides, plant=args.plant)
     if args.jobs is not None and args.jobs < 1:
         raise ScenarioError("--jobs", "", f"must be >= 1, got {args.jobs}")
@@ -368,4 +387,6 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a key in every scenario, e.g. control.followers.k_vac=0")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace --junit FILE even if formation-mj did not write it")
     p.set_defaults(func=cmd_check)

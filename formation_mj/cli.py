@@ -45,6 +45,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from formation_mj.errors import UsageError
 from formation_mj.scenario import PLANTS, ScenarioError, load_scenario, parse_value
 from formation_mj.signals import StopFlag
 
@@ -127,8 +128,8 @@ def _summary(metrics: dict[str, Any], out_dir: Path) -> None:
     console.print(f"wrote {out_dir}/")
 
 
-class CliError(Exception):
-    """Bad input to a command other than ``run``: one line naming the file (exit 2)."""
+#: Bad input to a command: one line naming the file or option (exit 2).
+CliError = UsageError
 
 
 class _Interrupted(Exception):
@@ -162,52 +163,68 @@ class _StopOnSignal(StopFlag):
 
 def cmd_run(args: argparse.Namespace) -> int:
     from formation_mj.metrics import compute_metrics
-    from formation_mj.outputs import atomic_directory, write_metrics, write_timeseries
+    from formation_mj.outputs import (
+        OutputKept,
+        atomic_directory,
+        check_output_dir,
+        write_metrics,
+        write_timeseries,
+    )
     from formation_mj.simulation import prepare, simulate
 
     sc = load_scenario(args.scenario, plant=args.plant, overrides=cli_overrides(args))
     out_dir = Path(args.out) if args.out else Path("runs") / sc.name
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ScenarioError(str(out_dir), "--out", "exists and is not a folder")
+    # Before anything is simulated: the folder may be replaced, or the run stops here.
+    check_output_dir(out_dir, args.overwrite, inputs=[args.scenario])
     prep = prepare(sc)
     progress = _Progress(f"{sc.name} ({sc.plant})", enabled=sys.stderr.isatty())
     stop = _StopOnSignal()
     interrupted: _Interrupted | None = None
-    with atomic_directory(out_dir) as tmp:
-        observers: list[Any] = []
-        if not args.no_mcap:
-            from formation_mj.sinks.mcap_log import McapSink
-
-            observers.append(McapSink(tmp / "run.mcap", prep))
-        observers.append(stop)
-        wall0 = time.perf_counter()
+    # Armed until the outputs are in place: a signal during the run stops it at
+    # the next control step, one while the outputs are written waits for them.
+    with stop.armed():
         try:
-            with stop.armed():
-                rec = simulate(prep, progress=progress, observers=observers)
-        except _Interrupted as exc:
-            interrupted = exc
-            rec = stop.rec
-            rec.wall_time_s = time.perf_counter() - wall0
-            t_stop = rec.steps * sc.control.control_period
-            rec.failure = (f"interrupted by {exc} at t = {t_stop:.2f} s "
-                           f"({rec.steps} of {sc.n_steps} control steps)")
-        finally:
-            progress.close()
-        metrics = compute_metrics(prep, rec)
-        write_metrics(tmp / "metrics.json", metrics)
-        write_timeseries(tmp / "timeseries.parquet", rec, prep.geometry.robot_names)
-        if not args.no_rrd:
-            from formation_mj.sinks.rerun_log import write_rrd
+            with atomic_directory(out_dir, "run", args.overwrite,
+                                  inputs=[args.scenario]) as tmp:
+                observers: list[Any] = []
+                if not args.no_mcap:
+                    from formation_mj.sinks.mcap_log import McapSink
 
-            write_rrd(tmp / "run.rrd", prep, rec, metrics)
-        if not args.no_figures:
-            from formation_mj.sinks.figures import figure_data_from_run, write_figures
+                    observers.append(McapSink(tmp / "run.mcap", prep))
+                observers.append(stop)
+                wall0 = time.perf_counter()
+                try:
+                    rec = simulate(prep, progress=progress, observers=observers)
+                except _Interrupted as exc:
+                    interrupted = exc
+                    rec = stop.rec
+                    rec.wall_time_s = time.perf_counter() - wall0
+                    t_stop = rec.steps * sc.control.control_period
+                    rec.failure = (f"interrupted by {exc} at t = {t_stop:.2f} s "
+                                   f"({rec.steps} of {sc.n_steps} control steps)")
+                finally:
+                    progress.close()
+                metrics = compute_metrics(prep, rec)
+                write_metrics(tmp / "metrics.json", metrics)
+                write_timeseries(tmp / "timeseries.parquet", rec, prep.geometry.robot_names)
+                if not args.no_rrd:
+                    from formation_mj.sinks.rerun_log import write_rrd
 
-            write_figures(tmp, figure_data_from_run(prep.geometry.robot_names, rec, metrics))
+                    write_rrd(tmp / "run.rrd", prep, rec, metrics)
+                if not args.no_figures:
+                    from formation_mj.sinks.figures import figure_data_from_run, write_figures
+
+                    write_figures(tmp, figure_data_from_run(prep.geometry.robot_names, rec,
+                                                            metrics))
+        except OutputKept as exc:
+            print(f"formation-mj: {exc}", file=sys.stderr)
+            return EXIT_FAILED
+    if interrupted is None and stop.signum is not None:
+        interrupted = _Interrupted(stop.signum)
     _summary(metrics, out_dir)
     if interrupted is not None:
-        print(f"formation-mj: {rec.failure}; partial run written to {out_dir}/",
-              file=sys.stderr)
+        print(f"formation-mj: {rec.failure or f'interrupted by {interrupted}'}; "
+              f"run written to {out_dir}/", file=sys.stderr)
         return 128 + interrupted.signum
     return EXIT_OK if metrics["completed"] else EXIT_FAILED
 
@@ -256,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-mcap", action="store_true", help="do not write run.mcap (Foxglove)")
     run.add_argument("--no-figures", action="store_true",
                      help="do not draw trajectory.png, states.png, controls.png")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace --out even if it holds files formation-mj did not write")
     run.set_defaults(func=cmd_run)
     view = sub.add_parser("view", help="open a run's run.rrd (or run.mcap) in the Rerun viewer")
     view.add_argument("dir", help="run output folder")

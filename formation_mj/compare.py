@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.scenario import ScenarioError, load_scenario
+from formation_mj.scenario import load_scenario
 
 #: Plant order in the report: the physics first, the paper's ideal kinematics second.
 ORDER: tuple[str, ...] = ("mujoco", "kinematic")
@@ -345,7 +345,8 @@ def draw_compare(robot_names: Sequence[str], t: np.ndarray,
 
 
 def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
-                overrides: Mapping[str, Any] | None = None) -> tuple[Path, dict[str, Any]]:
+                overrides: Mapping[str, Any] | None = None,
+                overwrite: bool = False) -> tuple[Path, dict[str, Any]]:
     """Run ``scenario`` on both plants and write the report into ``out_dir``.
 
     Returns
@@ -357,16 +358,23 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
     ------
     ScenarioError
         Invalid scenario or overrides on either plant (nothing is written).
+    UsageError
+        ``out_dir`` may not be replaced (:func:`formation_mj.outputs.check_output_dir`;
+        ``overwrite`` replaces a folder formation-mj did not write).
     """
     from formation_mj.metrics import compute_metrics
-    from formation_mj.outputs import atomic_directory, write_metrics, write_timeseries
+    from formation_mj.outputs import (
+        atomic_directory,
+        check_output_dir,
+        write_metrics,
+        write_timeseries,
+    )
     from formation_mj.simulation import prepare, simulate
 
     ov = dict(overrides or {})
     scs = {p: load_scenario(scenario, plant=p, overrides=ov) for p in ORDER}
     out = Path(out_dir) if out_dir else Path("runs") / f"{scs['mujoco'].name}-compare"
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(str(out), "--out", "exists and is not a folder")
+    check_output_dir(out, overwrite, inputs=[scenario])
     preps = {p: prepare(sc) for p, sc in scs.items()}
     recs = {p: simulate(preps[p]) for p in ORDER}
     metrics = {p: json.loads(json.dumps(compute_metrics(preps[p], recs[p]), allow_nan=False))
@@ -380,7 +388,7 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
     sc = scs["mujoco"]
     title = (f"Scenario '{sc.name}' on the MuJoCo plant (solid) and the kinematic plant "
              f"(dashed): {sc.control.preset} gains, seed {sc.seed}")
-    with atomic_directory(out) as tmp:
+    with atomic_directory(out, "compare", overwrite, inputs=[scenario]) as tmp:
         for p in ORDER:
             (tmp / p).mkdir()
             write_metrics(tmp / p / "metrics.json", metrics[p])
@@ -397,8 +405,14 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
 def cmd_compare(args: argparse.Namespace) -> int:
     """``formation-mj compare``: see the module docstring."""
     from formation_mj.cli import cli_overrides
+    from formation_mj.outputs import OutputKept
 
-    out, numbers = run_compare(args.scenario, args.out, cli_overrides(args))
+    try:
+        out, numbers = run_compare(args.scenario, args.out, cli_overrides(args),
+                                   overwrite=args.overwrite)
+    except OutputKept as exc:
+        print(f"formation-mj: {exc}", file=sys.stderr)
+        return 1
     print(f"{'robot':<12} {'RMS same-step':>14} {'shape RMS':>10} {'track M':>8} "
           f"{'track K':>8} {'contacts M/K':>13}")
     for name, e in numbers["robots"].items():
@@ -427,4 +441,6 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", type=int, help="random seed (the same on both plants)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario key on both plants (repeatable)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace --out even if it holds files formation-mj did not write")
     p.set_defaults(func=cmd_compare)

@@ -61,6 +61,7 @@ import itertools
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -74,6 +75,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from formation_mj.outputs import atomic_write, fsync_dir
 from formation_mj.scenario import PLANTS, ScenarioError, parse_scenario
 from formation_mj.signals import StopFlag
 
@@ -154,6 +156,11 @@ class Sweep:
     seeds: tuple[int, ...]
     fixed: tuple[tuple[str, Any], ...]
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
+
+    @property
+    def inputs(self) -> tuple[Path, ...]:
+        """The files the sweep reads (an output folder may not contain them)."""
+        return (Path(self.source), self.scenario_path)
 
     @property
     def grid_keys(self) -> tuple[str, ...]:
@@ -516,28 +523,6 @@ def read_results(path: str | Path, drop_wall: bool = False) -> Any:
 # Durable parts.
 
 
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file, fsync and rename."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
 def write_part(parts: Path, run: RunSpec, outcome: Mapping[str, Any]) -> None:
     """Store a finished run durably as ``parts/<key>.json``."""
     doc = {"format": PART_FORMAT, "run_key": run.key, "plant": run.plant, "seed": run.seed,
@@ -706,7 +691,8 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
 
 def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
               scheduler: str | None = None, progress: bool = False,
-              report: bool = True, client: Any = None) -> SweepResult:
+              report: bool = True, client: Any = None,
+              overwrite: bool = False) -> SweepResult:
     """Run every run of ``sweep`` not already in ``out_dir`` and write the outputs.
 
     Parameters
@@ -719,6 +705,15 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
     report : write ``pareto.png`` and ``summary.md`` when the sweep completes.
     client : an existing ``distributed.Client`` to use (then ``workers`` and
         ``scheduler`` are ignored and the client is left open).
+    overwrite : start afresh: delete ``out_dir`` first, even if it is not a
+        sweep folder (without it, only an absent, empty or sweep folder is
+        accepted, and a sweep folder is resumed).
+
+    Raises
+    ------
+    UsageError
+        ``out_dir`` is not a sweep folder (without ``overwrite``), or may not
+        be used at all (:func:`formation_mj.outputs.check_output_dir`).
 
     Returns
     -------
@@ -726,10 +721,12 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
         What ran; :attr:`SweepResult.interrupted` is set after SIGINT/SIGTERM
         (``results.parquet`` then holds the runs finished so far).
     """
+    from formation_mj.outputs import check_output_dir, write_marker
+
     t0 = time.perf_counter()
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(str(out), "--out", "exists and is not a folder")
+    out = check_output_dir(Path(out_dir), overwrite, inputs=sweep.inputs, kind="sweep")
+    if overwrite and out.exists():
+        shutil.rmtree(out)
     runs = sweep.runs()
     result = SweepResult(out, runs)
     parts = out / "parts"
@@ -763,6 +760,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
         from formation_mj.sweep_report import write_report
 
         write_report(out, sweep, rows)
+    write_marker(out, "sweep")
     result.wall_s = time.perf_counter() - t0
     return result
 
@@ -813,7 +811,7 @@ def _write_results(out: Path, table: Any) -> None:
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, out / "results.parquet")
-    _fsync_dir(out)
+    fsync_dir(out)
 
 
 # --------------------------------------------------------------------------
@@ -826,15 +824,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise ScenarioError("--workers", "", f"must be >= 1, got {args.workers}")
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.sweep).stem}"
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(str(out), "--out", "exists and is not a folder")
+    from formation_mj.outputs import check_output_dir
+
+    check_output_dir(out, args.overwrite, inputs=sweep.inputs, kind="sweep")
     if args.scheduler is not None:
         # Connect before anything is written: a wrong address is a usage error.
         with dask_client(scheduler=args.scheduler):
             pass
     tty = sys.stderr.isatty()
     res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
-                    progress=tty)
+                    progress=tty, overwrite=args.overwrite)
     c = res.counts
     where = (f"scheduler {args.scheduler}" if args.scheduler
              else f"{args.workers or default_workers()} local worker(s)")
@@ -864,4 +863,6 @@ def add_parser(sub: Any) -> None:
                    f"{default_workers()})")
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh: delete --out first, even if it is not a sweep folder")
     p.set_defaults(func=cmd_sweep)

@@ -114,4 +114,5 @@ def test_no_figures_flag_and_no_heavy_imports_without_sinks(tmp_path):
                          timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip().splitlines()[-1] == "[]"
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "timeseries.parquet"]
+    assert sorted(p.name for p in out.iterdir()) == [".formation-mj.json", "metrics.json",
+                                                     "timeseries.parquet"]

@@ -238,7 +238,8 @@ def test_no_rrd_flag(tmp_path):
     out = tmp_path / "o"
     assert main(["run", str(SCENARIOS / "paper.toml"), "--out", str(out), "--duration", "0.5",
                  "--plant", "kinematic", "--no-rrd", "--no-mcap", "--no-figures"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "timeseries.parquet"]
+    assert sorted(p.name for p in out.iterdir()) == [".formation-mj.json", "metrics.json",
+                                                     "timeseries.parquet"]
 
 
 def test_view_opens_the_rrd_in_the_rerun_viewer(run_dir, monkeypatch):
