@@ -1,7 +1,7 @@
 """Draw the OAC / VAC membership functions and control surfaces (docs/membership_functions.png).
 
 Cosic et al. 2013 only draw the sets (Figs. 3 and 4); this figure shows the
-ones this project uses, read from :class:`formation_mj.control.fuzzy.FuzzyDesign`
+ones this project uses, read from :class:`formation_mj.control.cosic2013.fuzzy.FuzzyDesign`
 and evaluated with the real controllers, so it cannot drift from the code.
 
 Usage::
@@ -22,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from formation_mj.control.fuzzy import (
+from formation_mj.control.cosic2013.fuzzy import (
     BEARING_LABELS,
     DISTANCE_LABEL,
     OUTPUT_LABELS,
@@ -135,7 +135,7 @@ def draw(out: Path, design: FuzzyDesign | None = None) -> Path:
     fig.colorbar(cs, ax=[ax_s1, ax_s2], label="dw'", shrink=0.8)
     fig.suptitle(
         "OAC / VAC fuzzy sets (design choice; the paper only draws Figs. 3-4) - "
-        "formation_mj.control.fuzzy.FuzzyDesign()",
+        "formation_mj.control.cosic2013.fuzzy.FuzzyDesign()",
         fontsize=12,
     )
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -25,15 +25,15 @@ written).
 
 ``formation-mj check SCENARIO_OR_DIR ... [--plant P] [--jobs N] [--junit FILE]
 [--set KEY=VALUE ...]`` runs scenarios and evaluates their ``[expect]``
-tables (:mod:`formation_mj.check`): exit 0 all hold, 1 any fails, 2 invalid
+tables (:mod:`formation_mj.tools.check`): exit 0 all hold, 1 any fails, 2 invalid
 input.
 
 ``formation-mj sweep SWEEP.toml [--out DIR] [--workers N | --scheduler ADDRESS]``
 runs a grid x plants x seeds sweep on dask.distributed and writes
-``results.parquet``, ``pareto.png`` and ``summary.md`` (:mod:`formation_mj.sweep`,
+``results.parquet``, ``pareto.png`` and ``summary.md`` (:mod:`formation_mj.tools.sweep`,
 docs/sweeps.md); ``formation-mj compare SCENARIO [--out DIR]`` runs a scenario
 on both plants and writes ``compare.md`` and ``compare.png``
-(:mod:`formation_mj.compare`).
+(:mod:`formation_mj.tools.compare`).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ from typing import Any
 
 from formation_mj.errors import UsageError
 from formation_mj.scenario import PLANTS, ScenarioError, load_scenario, parse_value
-from formation_mj.signals import StopFlag
+from formation_mj.tools.signals import StopFlag
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -163,14 +163,9 @@ class _StopOnSignal(StopFlag):
 
 def cmd_run(args: argparse.Namespace) -> int:
     from formation_mj.metrics import compute_metrics
-    from formation_mj.outputs import (
-        OutputKept,
-        atomic_directory,
-        check_output_dir,
-        write_metrics,
-        write_timeseries,
-    )
     from formation_mj.simulation import prepare, simulate
+    from formation_mj.sinks.tables import write_metrics, write_timeseries
+    from formation_mj.tools.outputs import OutputKept, atomic_directory, check_output_dir
 
     sc = load_scenario(args.scenario, plant=args.plant, overrides=cli_overrides(args))
     out_dir = Path(args.out) if args.out else Path("runs") / sc.name
@@ -284,15 +279,15 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="re-draw a run's figures from timeseries.parquet")
     plot.add_argument("dir", help="run output folder")
     plot.set_defaults(func=cmd_plot)
-    from formation_mj.check import add_parser as add_check_parser
+    from formation_mj.tools.check import add_parser as add_check_parser
 
     add_check_parser(sub)
-    from formation_mj.compare import add_parser as add_compare_parser
-    from formation_mj.sweep import add_parser as add_sweep_parser
+    from formation_mj.tools.compare import add_parser as add_compare_parser
+    from formation_mj.tools.sweep import add_parser as add_sweep_parser
 
     add_sweep_parser(sub)
     add_compare_parser(sub)
-    from formation_mj.bench import add_parser as add_bench_parser
+    from formation_mj.tools.bench import add_parser as add_bench_parser
 
     add_bench_parser(sub)
     return parser

@@ -11,7 +11,7 @@ dotted ones with ``__`` for ``.`` (``control__followers__k_vac=0`` is
 ``--set control.followers.k_vac=0``) or in ``overrides={...}``.
 
 Every assertion goes through the same evaluator as ``formation-mj check``
-(:mod:`formation_mj.expectations`), so a failure message is the same table
+(:mod:`formation_mj.tools.expectations`), so a failure message is the same table
 and event list (time, pair, depth).
 """
 
@@ -23,9 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from formation_mj.expectations import Outcome, evaluate, parse_expect, report
 from formation_mj.scenario import PLANTS, Scenario, ScenarioError, load_scenario, parse_scenario
+from formation_mj.scenario.expect import parse_expect
 from formation_mj.simulation import Prepared, Record
+from formation_mj.tools.expectations import Outcome, evaluate, report
 
 
 class ExpectationFailed(AssertionError):

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from conftest import MINIMAL
 
-from formation_mj.check import Job, discover, run_checks
 from formation_mj.cli import main
 from formation_mj.scenario import ScenarioError
+from formation_mj.tools.check import Job, discover, run_checks
 
 SMOOTH = MINIMAL.replace("duration = 4.0", 'duration = 7.0\n[control]\npreset = "smooth"')
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from formation_mj.control.combined import cc_weights, combine, saturate
+from formation_mj.control.cosic2013.combined import cc_weights, combine, saturate
 
 
 def test_weights_follower_case():

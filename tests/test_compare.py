@@ -11,7 +11,7 @@ import pytest
 from conftest import SCENARIOS
 
 from formation_mj.cli import main
-from formation_mj.compare import ORDER, ROBOT_METRICS, path_difference, point_to_polyline
+from formation_mj.tools.compare import ORDER, ROBOT_METRICS, path_difference, point_to_polyline
 
 
 def _brute_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:

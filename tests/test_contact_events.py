@@ -13,16 +13,16 @@ import numpy as np
 import pytest
 from conftest import MINIMAL, SCENARIOS
 
-from formation_mj.contacts import ContactSamples, GeometricOverlaps, merge_events
-from formation_mj.metrics import (
+from formation_mj.metrics.compute import (
     bumper_height,
     compute_metrics,
     geometric_overlap_samples,
 )
-from formation_mj.plants import MujocoPlant
 from formation_mj.scenario import load_scenario, parse_scenario
-from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
 from formation_mj.simulation import prepare, simulate
+from formation_mj.world.contacts import ContactSamples, GeometricOverlaps, merge_events
+from formation_mj.world.plants import MujocoPlant
+from formation_mj.world.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
 
 R = 0.06  # wheel radius [m]
 FOOT = 0.18  # bumper radius [m]

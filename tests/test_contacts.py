@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_mj.contacts import (
+from formation_mj.world.contacts import (
     ContactCollector,
     ContactSamples,
     GeometricOverlaps,
@@ -13,8 +13,8 @@ from formation_mj.contacts import (
     concat_samples,
     merge_events,
 )
-from formation_mj.plants import KinematicPlant, MujocoPlant, make_plant
-from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
+from formation_mj.world.plants import KinematicPlant, MujocoPlant, make_plant
+from formation_mj.world.scene import FleetIndex, compile_scene, fleet_geometry, obstacle_names
 
 R = 0.06  # wheel radius [m]
 FOOT = 0.18  # bumper radius [m]

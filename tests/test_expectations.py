@@ -8,15 +8,9 @@ import tomllib
 import pytest
 from conftest import MINIMAL
 
-from formation_mj.expectations import (
-    ExpectationError,
-    evaluate,
-    format_event,
-    key_specs,
-    parse_expect,
-    report,
-)
 from formation_mj.scenario import ScenarioError, load_scenario, parse_scenario
+from formation_mj.scenario.expect import ExpectationError, key_specs, parse_expect
+from formation_mj.tools.expectations import evaluate, format_event, report
 
 ROBOTS = ("leader", "follower1", "follower2")
 

@@ -50,7 +50,7 @@ def _has_colour(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> in
 
 
 def test_trajectory_draws_obstacles_and_every_robot(run_dir):
-    from formation_mj.sinks import ROBOT_COLORS
+    from formation_mj.sinks.shapes import ROBOT_COLORS
 
     img = _image(run_dir / "trajectory.png")
     assert _has_colour(img, (140, 90, 64), tol=60) > 2000  # obstacle fill

@@ -19,7 +19,7 @@ import numba
 import numpy as np
 import pytest
 
-from formation_mj.control.fuzzy import (
+from formation_mj.control.cosic2013.fuzzy import (
     BEARING_LABELS,
     OUTPUT_LABELS,
     VAC_RULES,
@@ -509,7 +509,7 @@ def test_invalid_activation_distance_rejected(d_k: float) -> None:
 
 def test_import_pulls_in_neither_mujoco_nor_skfuzzy() -> None:
     code = (
-        "import sys, formation_mj.control.fuzzy as f; "
+        "import sys, formation_mj.control.cosic2013.fuzzy as f; "
         "f.ObstacleFuzzy(0.4).evaluate([0.1], [0.2]); "
         "assert 'mujoco' not in sys.modules and 'skfuzzy' not in sys.modules, sorted(sys.modules)"
     )

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from formation_mj.scene import (
+from formation_mj.world.scene import (
     START_KEY,
     FleetIndex,
     build_scene,

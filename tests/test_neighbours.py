@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from formation_mj.control.neighbours import nearest_obstacle, nearest_robot
-from formation_mj.geometry import ObstacleIndex
+from formation_mj.world.geometry import ObstacleIndex
 
 
 def test_obstacle_gap_and_bearing_by_hand():

@@ -9,10 +9,10 @@ import pytest
 from conftest import MINIMAL
 
 from formation_mj.cli import main
-from formation_mj.plants import make_plant
 from formation_mj.scenario import ScenarioError, load_scenario
-from formation_mj.scene import PhysicalVariation
-from formation_mj.simulation import _SensorActuatorNoise, prepare
+from formation_mj.simulation.loop import _SensorActuatorNoise, prepare
+from formation_mj.world.plants import make_plant
+from formation_mj.world.scene import PhysicalVariation
 
 NOISY = MINIMAL + """
 [noise]

@@ -16,7 +16,7 @@ import pytest
 from conftest import MINIMAL, REPO
 
 from formation_mj.cli import main
-from formation_mj.outputs import MARKER, foreign_files
+from formation_mj.tools.outputs import MARKER, foreign_files
 
 FAST = ["--plant", "kinematic", "--duration", "1", "--no-rrd", "--no-mcap", "--no-figures"]
 
@@ -130,15 +130,15 @@ def test_a_symlink_as_out_keeps_the_link_and_replaces_its_folder(scenario, tmp_p
 def test_a_second_sigterm_while_writing_leaves_no_temporary_folder(scenario, tmp_path,
                                                                    monkeypatch):
     """The signal waits for the outputs: they are complete, in place, and the exit is 143."""
-    import formation_mj.outputs as outputs
+    import formation_mj.sinks.tables as tables
 
-    write = outputs.write_timeseries
+    write = tables.write_timeseries
 
     def write_and_signal(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGTERM)
         write(*args, **kwargs)
 
-    monkeypatch.setattr(outputs, "write_timeseries", write_and_signal)
+    monkeypatch.setattr(tables, "write_timeseries", write_and_signal)
     out = tmp_path / "run"
     assert main(["run", str(scenario), "--out", str(out), *FAST]) == 128 + signal.SIGTERM
     assert (out / "timeseries.parquet").is_file() and (out / MARKER).is_file()

@@ -1,4 +1,4 @@
-"""Tests of the leader's high-level planner (formation_mj.planner).
+"""Tests of the leader's high-level planner (formation_mj.control.planner).
 
 Expected numbers are derived by hand in the comments (elementary geometry of
 tangent-arc-tangent paths and of the trapezoidal speed profile).
@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from formation_mj.planner import (
+from formation_mj.control.planner import (
     Arc,
     Path,
     PlanningError,

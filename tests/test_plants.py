@@ -6,15 +6,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from formation_mj.geometry import wrap_angle
-from formation_mj.plants import (
+from formation_mj.world.geometry import wrap_angle
+from formation_mj.world.plants import (
     KinematicPlant,
     MujocoPlant,
     PhysicsError,
     Plant,
     make_plant,
 )
-from formation_mj.scene import FleetIndex, compile_scene, fleet_geometry
+from formation_mj.world.scene import FleetIndex, compile_scene, fleet_geometry
 
 R, B = 0.06, 0.15  # paper: wheel radius, half track [m]
 DT = 0.002

@@ -31,7 +31,7 @@ def test_plugin_is_registered_through_the_entry_point(pytester):
     import importlib.metadata as md
 
     eps = [ep for ep in md.entry_points(group="pytest11") if ep.name == "formation_mj"]
-    assert [ep.value for ep in eps] == ["formation_mj.pytest_plugin"]
+    assert [ep.value for ep in eps] == ["formation_mj.tools.pytest_plugin"]
 
 
 def test_collects_one_item_per_scenario_and_plant(pytester, lib):

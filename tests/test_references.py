@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from formation_mj.references import LeaderPath, slot_poses
+from formation_mj.control.references import LeaderPath, slot_poses
 
 
 def drive_circle(radius: float, arc: float, step: float = 0.001) -> LeaderPath:

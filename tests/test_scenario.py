@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from conftest import MINIMAL, SCENARIOS
 
-from formation_mj.params import FollowerGains, LeaderGains
 from formation_mj.scenario import ScenarioError, load_scenario, parse_value
+from formation_mj.scenario.params import FollowerGains, LeaderGains
 
 
 def test_minimal_gets_the_papers_defaults(write_scenario):

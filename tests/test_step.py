@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS
 
-from formation_mj.control.combined import cc_weights, combine, saturate
-from formation_mj.control.fuzzy import ObstacleFuzzy, VehicleFuzzy
+from formation_mj.control.cosic2013.combined import cc_weights, combine, saturate
+from formation_mj.control.cosic2013.fuzzy import ObstacleFuzzy, VehicleFuzzy
+from formation_mj.control.cosic2013.ttc import integrate_error, scheduled_kp, ttc
 from formation_mj.control.neighbours import nearest_obstacle, nearest_robot
+from formation_mj.control.references import LeaderPath, slot_poses
 from formation_mj.control.switching import FormationSwitch
-from formation_mj.control.ttc import integrate_error, scheduled_kp, ttc
-from formation_mj.geometry import ObstacleIndex, wrap_angle
-from formation_mj.references import LeaderPath, slot_poses
 from formation_mj.scenario import load_scenario
-from formation_mj.simulation import Prepared, Record, _gain_rows, prepare, simulate
+from formation_mj.simulation.loop import Prepared, Record, _gain_rows, prepare, simulate
+from formation_mj.world.geometry import ObstacleIndex, wrap_angle
 
 
 def reference_simulate(prep: Prepared) -> Record:

@@ -17,7 +17,7 @@ import pytest
 from conftest import SCENARIOS
 
 from formation_mj.cli import main
-from formation_mj.sweep import (
+from formation_mj.tools.sweep import (
     flatten_metrics,
     load_sweep,
     read_results,
@@ -334,7 +334,7 @@ def test_flatten_metrics_is_generic():
 
 
 def test_pareto_front_and_best_from_rows():
-    from formation_mj.sweep_report import best, pareto_front, summarise
+    from formation_mj.tools.sweep_report import best, pareto_front, summarise
 
     def row(point, seed, track, clear, contacts, status="ok"):
         return {"run_id": f"g{point}-mujoco-s{seed}", "grid_point": point, "plant": "mujoco",

@@ -74,7 +74,7 @@ def test_ad_hoc_limits_use_the_same_schema(cross):
     cross.check(max_robot_robot_contacts=10, leader={"max_rms_tracking_error_m": 0.05})
     with pytest.raises(ExpectationFailed):
         cross.check(follower1={"max_robot_robot_contacts": 1})
-    from formation_mj.expectations import ExpectationError
+    from formation_mj.scenario.expect import ExpectationError
 
     with pytest.raises(ExpectationError, match=r"limits\.follower9"):
         cross.check(follower9={"max_penetration_m": 0.1})

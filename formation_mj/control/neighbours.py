@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from formation_mj.geometry import (
+from formation_mj.world.geometry import (
     GridTables,
     ObstacleIndex,
     grid_tables,
@@ -77,7 +77,7 @@ def nearest_robots_into(pose: np.ndarray, velocity: np.ndarray, footprint: np.nd
     """Eq. (7) for every robot, written into ``gap``, ``bearing``, ``index``, ``closing`` (n,).
 
     Up to ``brute_limit`` robots every pair is checked; above, the robots are
-    bucketed into a grid every call (O(n), :func:`~formation_mj.geometry.nearest_by_gap`).
+    bucketed into a grid every call (O(n), :func:`~formation_mj.world.geometry.nearest_by_gap`).
     """
     n = pose.shape[0]
     if n < 2:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from formation_mj.geometry import GridTables, ObstacleIndex, nearest_by_gap
+from formation_mj.world.geometry import GridTables, ObstacleIndex, nearest_by_gap
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,7 @@ class FormationSwitch:
     footprint : (nf,) followers' footprint radii [m].
     centres, radii : obstacles [m].
     convoy_spacing, ramp_distance, margin, lookahead, hold_distance : see
-        :class:`formation_mj.params.SwitchingConfig` [m].
+        :class:`formation_mj.scenario.params.SwitchingConfig` [m].
     plan_s, plan_xy, plan_heading : the planned leader path sampled in arc
         length (k,), (k, 2), (k,) [m, m, rad].
     enabled : if False the formation is kept whatever happens.

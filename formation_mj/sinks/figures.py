@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.sinks import robot_color
+from formation_mj.sinks.shapes import robot_color
 
 #: Figure file → (width, height) in pixels.
 SIZES_PX: Mapping[str, tuple[int, int]] = MappingProxyType({

@@ -51,7 +51,7 @@ from typing import IO, Any, NamedTuple
 import numpy as np
 
 from formation_mj.simulation import Prepared, Record
-from formation_mj.sinks import recording_id, robot_color, scene_shapes
+from formation_mj.sinks.shapes import recording_id, robot_color, scene_shapes
 
 #: The ``/robots/<name>/controller`` "joints" (value in ``position``) and their units.
 CONTROLLER_SIGNALS: tuple[tuple[str, str], ...] = (

@@ -1,7 +1,7 @@
 """``run.rrd``: the run as a Rerun recording with a blueprint, written headlessly.
 
 One recording per run (application id ``formation-mj``, recording id
-:func:`formation_mj.sinks.recording_id`), saved straight to a file; no
+:func:`formation_mj.sinks.shapes.recording_id`), saved straight to a file; no
 viewer is spawned. Time is the ``sim_time`` timeline (a duration, the
 control-step times); the SDK's ``log_time``/``log_tick`` timelines are never
 written (everything temporal goes through ``send_columns``) and the
@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from formation_mj.simulation import Prepared, Record
-from formation_mj.sinks import (
+from formation_mj.sinks.shapes import (
     SceneShapes,
     mode_names,
     recording_id,

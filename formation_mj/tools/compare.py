@@ -278,8 +278,8 @@ def draw_compare(robot_names: Sequence[str], t: np.ndarray,
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    from formation_mj.sinks import robot_color
     from formation_mj.sinks.figures import draw_obstacles
+    from formation_mj.sinks.shapes import robot_color
 
     w, h = SIZE_PX
     fig = Figure(figsize=(w / DPI, h / DPI), dpi=DPI)
@@ -359,17 +359,13 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
     ScenarioError
         Invalid scenario or overrides on either plant (nothing is written).
     UsageError
-        ``out_dir`` may not be replaced (:func:`formation_mj.outputs.check_output_dir`;
+        ``out_dir`` may not be replaced (:func:`formation_mj.tools.outputs.check_output_dir`;
         ``overwrite`` replaces a folder formation-mj did not write).
     """
     from formation_mj.metrics import compute_metrics
-    from formation_mj.outputs import (
-        atomic_directory,
-        check_output_dir,
-        write_metrics,
-        write_timeseries,
-    )
     from formation_mj.simulation import prepare, simulate
+    from formation_mj.sinks.tables import write_metrics, write_timeseries
+    from formation_mj.tools.outputs import atomic_directory, check_output_dir
 
     ov = dict(overrides or {})
     scs = {p: load_scenario(scenario, plant=p, overrides=ov) for p in ORDER}
@@ -405,7 +401,7 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
 def cmd_compare(args: argparse.Namespace) -> int:
     """``formation-mj compare``: see the module docstring."""
     from formation_mj.cli import cli_overrides
-    from formation_mj.outputs import OutputKept
+    from formation_mj.tools.outputs import OutputKept
 
     try:
         out, numbers = run_compare(args.scenario, args.out, cli_overrides(args),

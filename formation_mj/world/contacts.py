@@ -1,13 +1,13 @@
 """Contact samples and contact events between robots and obstacles.
 
 Entities are indexed robots first (0..n-1, the ``bumper`` footprints), then
-obstacles (n..n+m-1), as in :attr:`formation_mj.geometry.FleetGeometry.entity_names`.
+obstacles (n..n+m-1), as in :attr:`formation_mj.world.geometry.FleetGeometry.entity_names`.
 
 Two sources of samples, one format (:class:`ContactSamples`):
 
 * MuJoCo plant (``geometric=False``): at every physics step the contacts in
   ``data.contact`` are classified with the geom-to-entity map of
-  :class:`formation_mj.scene.FleetIndex` (:func:`classify_contacts`). Pairs
+  :class:`formation_mj.world.scene.FleetIndex` (:func:`classify_contacts`). Pairs
   with a non-entity side (wheel-floor) are dropped. MuJoCo also reports
   contacts inside the geoms' margin with ``dist >= 0``; only ``dist < 0``
   (penetration) counts as contact, and ``depth = -dist``. The sample time is

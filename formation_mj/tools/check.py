@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from formation_mj.expectations import (
+from formation_mj.scenario import Scenario, ScenarioError, load_scenario, parse_value
+from formation_mj.tools.expectations import (
     REPORT_HEADER,
     Outcome,
     evaluate,
@@ -42,7 +43,6 @@ from formation_mj.expectations import (
     report,
     report_rows,
 )
-from formation_mj.scenario import Scenario, ScenarioError, load_scenario, parse_value
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -323,7 +323,7 @@ def write_junit(path: str | Path, results: Sequence[CheckResult]) -> None:
     """Write :func:`junit_xml` to ``path`` (UTF-8, with an XML declaration), atomically."""
     import io
 
-    from formation_mj.outputs import atomic_write
+    from formation_mj.tools.outputs import atomic_write
 
     tree = ET.ElementTree(junit_xml(results))
     ET.indent(tree)
@@ -347,7 +347,7 @@ def parse_sets(items: Sequence[str] | None, source: str = "--set") -> dict[str, 
 
 def cmd_check(args: Any) -> int:
     """The ``check`` subcommand (arguments from :func:`add_parser`)."""
-    from formation_mj.outputs import check_output_file
+    from formation_mj.tools.outputs import check_output_file
 
     overrides = parse_sets(args.set)
     if args.junit:  # before anything runs: an unwritable report is a usage error

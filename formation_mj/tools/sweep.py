@@ -39,7 +39,7 @@ Outputs in DIR (default ``runs/sweep-<sweep file stem>``):
   rewritten atomically from the parts at the end (also after Ctrl-C).
 * ``sweep.json`` — the resolved sweep: files, plants, seeds, grid, and each
   run's id, key and overrides.
-* ``pareto.png``, ``summary.md`` — :mod:`formation_mj.sweep_report`.
+* ``pareto.png``, ``summary.md`` — :mod:`formation_mj.tools.sweep_report`.
 
 Statuses: ``ok`` (completed), ``failed`` (physics error, a crash in the run,
 or a lost worker: the last is not stored as a part, so it is retried by the
@@ -75,9 +75,9 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from formation_mj.outputs import atomic_write, fsync_dir
 from formation_mj.scenario import PLANTS, ScenarioError, parse_scenario
-from formation_mj.signals import StopFlag
+from formation_mj.tools.outputs import atomic_write, fsync_dir
+from formation_mj.tools.signals import StopFlag
 
 #: Bumped when the meaning of a part file changes (it is part of the run key).
 PART_FORMAT = 1
@@ -713,7 +713,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
     ------
     UsageError
         ``out_dir`` is not a sweep folder (without ``overwrite``), or may not
-        be used at all (:func:`formation_mj.outputs.check_output_dir`).
+        be used at all (:func:`formation_mj.tools.outputs.check_output_dir`).
 
     Returns
     -------
@@ -721,7 +721,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
         What ran; :attr:`SweepResult.interrupted` is set after SIGINT/SIGTERM
         (``results.parquet`` then holds the runs finished so far).
     """
-    from formation_mj.outputs import check_output_dir, write_marker
+    from formation_mj.tools.outputs import check_output_dir, write_marker
 
     t0 = time.perf_counter()
     out = check_output_dir(Path(out_dir), overwrite, inputs=sweep.inputs, kind="sweep")
@@ -757,7 +757,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
         result.counts = {s: sum(1 for r in rows if r["status"] == s) for s in STATUSES}
         _write_results(out, results_table(rows, sweep.grid_keys))
     if report and result.interrupted is None:
-        from formation_mj.sweep_report import write_report
+        from formation_mj.tools.sweep_report import write_report
 
         write_report(out, sweep, rows)
     write_marker(out, "sweep")
@@ -824,7 +824,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise ScenarioError("--workers", "", f"must be >= 1, got {args.workers}")
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.sweep).stem}"
-    from formation_mj.outputs import check_output_dir
+    from formation_mj.tools.outputs import check_output_dir
 
     check_output_dir(out, args.overwrite, inputs=sweep.inputs, kind="sweep")
     if args.scheduler is not None:

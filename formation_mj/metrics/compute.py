@@ -20,7 +20,7 @@ Definitions (all per robot unless said otherwise):
 - ``max_vac_correction_rad_s`` (followers): largest weighted correction of
   the vehicle avoiding controller, max |k3 · K_ΔVAC · Δω'_VAC| over the run
   [rad/s of wheel speed]: how hard the VAC had to act.
-- ``contacts`` (run): the plant's contact events (:func:`formation_mj.contacts.merge_events`):
+- ``contacts`` (run): the plant's contact events (:func:`formation_mj.world.contacts.merge_events`):
   MuJoCo contacts classified at every physics step on the MuJoCo plant,
   geometric footprint overlaps after every control step on the kinematic
   plant (``"geometric": true``).
@@ -39,9 +39,9 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.contacts import ContactSamples, merge_events
-from formation_mj.geometry import ObstacleIndex
-from formation_mj.simulation import Prepared, Record, contact_events
+from formation_mj.simulation.loop import Prepared, Record, contact_events
+from formation_mj.world.contacts import ContactSamples, merge_events
+from formation_mj.world.geometry import ObstacleIndex
 
 
 def _f(x: float) -> float | None:
@@ -91,13 +91,13 @@ def _poses_with_final(rec: Record, period: float) -> tuple[np.ndarray, np.ndarra
 def bumper_height(prep: Prepared | None = None) -> float:
     """z of the robots' bumper centre [m], read from the compiled robot model.
 
-    With ``prep``, from its geometry (:func:`formation_mj.scene.fleet_geometry`
+    With ``prep``, from its geometry (:func:`formation_mj.world.scene.fleet_geometry`
     read it from the scene both plants compile); without, from a one-robot
     scene compiled for the purpose.
     """
     if prep is not None:
         return float(prep.geometry.bumper_height[0])
-    from formation_mj.scene import compile_scene, fleet_geometry
+    from formation_mj.world.scene import compile_scene, fleet_geometry
 
     model, _ = compile_scene(["r"], np.zeros((1, 3)), np.ones(1), np.zeros((0, 2)),
                              np.zeros(0), 0.002)
@@ -109,7 +109,7 @@ def geometric_overlap_samples(t: np.ndarray, xy: np.ndarray, footprint: np.ndarr
                               height: float) -> ContactSamples:
     """Footprint overlaps at the given instants, vectorised over time and pairs.
 
-    The same definition as :class:`formation_mj.contacts.GeometricOverlaps`:
+    The same definition as :class:`formation_mj.world.contacts.GeometricOverlaps`:
     depth = sum of radii - centre distance > 0, point = middle of the overlap
     on the line of centres at z = ``height``.
 

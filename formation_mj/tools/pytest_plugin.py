@@ -120,9 +120,9 @@ class ScenarioItem(pytest.Item):
         self.scenario_name = scenario_name
 
     def runtest(self) -> None:
-        from formation_mj.check import Job, make_result
-        from formation_mj.expectations import report
         from formation_mj.scenario import load_scenario
+        from formation_mj.tools.check import Job, make_result
+        from formation_mj.tools.expectations import report
 
         sc = load_scenario(self.path)
         res = _runner(self.config, self.session).result(self)
@@ -159,7 +159,7 @@ class _Runner:
         self._futures: dict[str, Any] = {}
 
     def result(self, item: ScenarioItem) -> dict[str, Any]:
-        from formation_mj.check import Job, run_job
+        from formation_mj.tools.check import Job, run_job
 
         if self.jobs > 1 and self._pool is None:
             self._start(item.session)
@@ -172,7 +172,7 @@ class _Runner:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        from formation_mj.check import Job, run_job
+        from formation_mj.tools.check import Job, run_job
 
         items = [i for i in session.items if isinstance(i, ScenarioItem)]
         self._pool = ProcessPoolExecutor(max_workers=min(self.jobs, max(1, len(items))),

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from formation_mj.geometry import wrap1
+from formation_mj.world.geometry import wrap1
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,7 @@ def ttc(pose: np.ndarray, ref_xy: np.ndarray, ref_phi: np.ndarray, v_ref: np.nda
     ref_phi : (n,) desired heading φ* [rad].
     v_ref : (n, 2) desired velocity v* [m/s].
     e_int : (n, 2) integral of the tracking error e_zi [m·s].
-    kp, ti, k, d0, a_v, a_phi : (n,) gains (see :class:`formation_mj.params.LeaderGains`).
+    kp, ti, k, d0, a_v, a_phi : (n,) gains (see :class:`formation_mj.scenario.params.LeaderGains`).
     ts : sampling time Ts [s] of eq. (5).
     """
     pose = np.ascontiguousarray(pose, dtype=float)

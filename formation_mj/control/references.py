@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from formation_mj.geometry import wrap1
+from formation_mj.world.geometry import wrap1
 
 
 @njit(cache=True)
@@ -96,7 +96,7 @@ class LeaderPath:
     Preallocated for ``capacity`` samples; a sample is appended only when the
     leader has moved (so ``s`` stays strictly increasing), the heading is
     stored unwrapped so it interpolates continuously. The arrays are public
-    so the compiled control step (:mod:`formation_mj.control.step`) appends
+    so the compiled control step (:mod:`formation_mj.control.cosic2013.step`) appends
     and samples them with :func:`path_append` and :func:`slot_pose_one`.
 
     Parameters

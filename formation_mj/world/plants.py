@@ -3,7 +3,7 @@
 The controllers only see :class:`Plant`: poses in, wheel commands out, one
 control period per :meth:`Plant.step`. Both plants clip the commands to the
 same limits, ``±wheel_speed_max`` read from the compiled model's actuator
-ctrlrange (:func:`formation_mj.scene.fleet_geometry`), and both take their
+ctrlrange (:func:`formation_mj.world.scene.fleet_geometry`), and both take their
 geometry from that model (:func:`make_plant` compiles the scene for both).
 
 * :class:`MujocoPlant`: ``control_period / timestep`` calls of
@@ -30,13 +30,13 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from formation_mj.contacts import (
+from formation_mj.world.contacts import (
     ContactCollector,
     ContactSamples,
     GeometricOverlaps,
     classify_contacts,
 )
-from formation_mj.geometry import (
+from formation_mj.world.geometry import (
     FleetGeometry,
     GridTables,
     ObstacleIndex,
@@ -45,7 +45,7 @@ from formation_mj.geometry import (
     wrap1,
     wrap_angle,
 )
-from formation_mj.scene import (
+from formation_mj.world.scene import (
     FleetIndex,
     PhysicalVariation,
     compile_scene,
@@ -176,13 +176,13 @@ class MujocoPlant:
     Parameters
     ----------
     model : mujoco.MjModel
-        Scene compiled by :func:`formation_mj.scene.compile_scene`.
+        Scene compiled by :func:`formation_mj.world.scene.compile_scene`.
     data : mujoco.MjData
         Its data at the start state; the plant owns it from now on.
     index : FleetIndex
         Index arrays of ``model``.
     geometry : FleetGeometry
-        :func:`formation_mj.scene.fleet_geometry` of ``model``.
+        :func:`formation_mj.world.scene.fleet_geometry` of ``model``.
     control_period : float
         Control period [s]; a whole multiple of ``model.opt.timestep``.
     contact_screen : bool, optional
@@ -270,7 +270,7 @@ class MujocoPlant:
         speed grows by at most A = :attr:`accel_bound` per second without
         contacts); a pair can touch only once its gap is within the sum of
         the two reaches. The nearest obstacle and the nearest other robot come
-        from the grid index (:func:`formation_mj.geometry.nearest_by_gap`);
+        from the grid index (:func:`formation_mj.world.geometry.nearest_by_gap`);
         robot pairs are checked against the largest speed and footprint,
         which only makes the screen more conservative.
         0 means a contact is possible within the next period.
@@ -489,7 +489,7 @@ def make_plant(
     """Compile the scene and return the plant of the given kind.
 
     Both kinds compile the MJCF scene and read their geometry and limits
-    from it (:func:`formation_mj.scene.fleet_geometry`).
+    from it (:func:`formation_mj.world.scene.fleet_geometry`).
 
     Parameters
     ----------
@@ -497,7 +497,7 @@ def make_plant(
         ``"mujoco"`` or ``"kinematic"``.
     robot_names, starts, wheel_speed_max, obstacle_centers, obstacle_radii, timestep,
     obstacle_height
-        As in :func:`formation_mj.scene.build_scene` (m, rad, rad/s, s).
+        As in :func:`formation_mj.world.scene.build_scene` (m, rad, rad/s, s).
     control_period : float
         Control period [s]; for ``"mujoco"`` a whole multiple of ``timestep``.
     variation : PhysicalVariation, optional

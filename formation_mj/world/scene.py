@@ -39,7 +39,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from formation_mj.geometry import FleetGeometry
+from formation_mj.world.geometry import FleetGeometry
 
 ROBOT_FILE = "diffdrive.xml"
 SCENE_FILE = "scene.xml"
@@ -56,11 +56,11 @@ def model_dir() -> Path:
         ``formation_mj/models`` when it exists (wheel install: hatchling
         force-includes the top-level ``models/`` there), else ``<repo>/models``.
     """
-    here = Path(__file__).resolve().parent
-    packaged = here / "models"
+    package = Path(__file__).resolve().parent.parent
+    packaged = package / "models"
     if (packaged / "diffdrive").is_dir():
         return packaged
-    return here.parent / "models"
+    return package.parent / "models"
 
 
 def robot_xml() -> Path:

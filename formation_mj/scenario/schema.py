@@ -3,13 +3,13 @@
 The minimum schema (``name``, ``duration``, ``[path] start/goal``,
 ``[leader] start``, ``[[followers]]``, ``[[obstacles]]``) is a public
 contract; every other key is optional and defaults to the paper's value from
-:mod:`formation_mj.params`. Unknown keys, wrong types, wrong lengths and
+:mod:`formation_mj.scenario.params`. Unknown keys, wrong types, wrong lengths and
 out-of-range values raise :class:`ScenarioError`, whose message names the
 file, the key path (``followers[2].start``) and the problem, so that the CLI
 can print one line and exit with status 2.
 
 The optional ``[expect]`` table (CI expectations) is validated by
-:func:`formation_mj.expectations.parse_expect` with the same error type and
+:func:`formation_mj.tools.expectations.parse_expect` with the same error type and
 key paths (``expect.follower1.max_penetration_m``); see docs/ci-assertions.md.
 
 Checks that need the compiled model (a start pose inside an obstacle, two
@@ -25,8 +25,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from formation_mj.expectations import Expectations, parse_expect
-from formation_mj.params import (
+from formation_mj.scenario.expect import Expectations, parse_expect
+from formation_mj.scenario.params import (
     PRESET_OVERRIDES,
     PRESETS,
     ControlConfig,
@@ -38,7 +38,7 @@ from formation_mj.params import (
     RobotVariation,
     SwitchingConfig,
 )
-from formation_mj.validation import (
+from formation_mj.scenario.validation import (
     Checker,
     Invalid,
     boolean,
@@ -121,8 +121,8 @@ class Scenario:
     leader_start : (x [m], y [m], phi [rad]).
     followers, obstacles : entries in file order.
     path, control, physics, switching : configuration sections.
-    noise : the optional ``[noise]`` table (:class:`formation_mj.params.NoiseConfig`).
-    expect : the optional ``[expect]`` table (:mod:`formation_mj.expectations`),
+    noise : the optional ``[noise]`` table (:class:`formation_mj.scenario.params.NoiseConfig`).
+    expect : the optional ``[expect]`` table (:mod:`formation_mj.tools.expectations`),
         None when the scenario has none.
     """
 

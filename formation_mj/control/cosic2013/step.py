@@ -3,7 +3,7 @@
 :func:`control_step` chains the paper's controllers exactly as
 :mod:`formation_mj.simulation` describes them, for all robots in one call:
 
-1. the realised leader path grows (:func:`~formation_mj.references.path_append`);
+1. the realised leader path grows (:func:`~formation_mj.control.references.path_append`);
 2. nearest obstacle per robot, eq. (6) (grid index, exact);
 3. the switching logic (:func:`~formation_mj.control.switching.switch_update`)
    sets the slots (p_i, q_i); the followers' references come from eq. (2), their
@@ -27,13 +27,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from formation_mj.control.combined import cc_weights_one, combine_one, saturate_one
-from formation_mj.control.fuzzy import mamdani_one
+from formation_mj.control.cosic2013.combined import cc_weights_one, combine_one, saturate_one
+from formation_mj.control.cosic2013.fuzzy import mamdani_one
+from formation_mj.control.cosic2013.ttc import integrate_one, scheduled_kp_one, ttc_one
 from formation_mj.control.neighbours import nearest_obstacles_into, nearest_robots_into
+from formation_mj.control.references import path_append, slot_pose_one
 from formation_mj.control.switching import LAM, switch_update
-from formation_mj.control.ttc import integrate_one, scheduled_kp_one, ttc_one
-from formation_mj.geometry import wrap1
-from formation_mj.references import path_append, slot_pose_one
+from formation_mj.world.geometry import wrap1
 
 #: Per-robot time series recorded at every control step, shape (steps, robots),
 #: in the order of the record's first axis (see :class:`formation_mj.simulation.Record`).
@@ -44,7 +44,7 @@ SERIES: tuple[str, ...] = (
 )
 
 #: Rows of the per-robot gain table passed to :func:`control_step` (row 0 of
-#: each column is the leader): see :class:`formation_mj.params.LeaderGains` and
+#: each column is the leader): see :class:`formation_mj.scenario.params.LeaderGains` and
 #: ``FollowerGains``; ``wmax`` is the wheel limit read from the model [rad/s],
 #: ``footprint`` the bumper radius [m].
 GAIN_ROWS: tuple[str, ...] = (
@@ -83,10 +83,10 @@ def control_step(
         at every step: (steps, 2) [m], (steps,) [rad], (steps, 2) [m/s],
         (steps,) arc length [m].
     path_s, path_xy, path_phi, path_count, heading0, min_step : the arrays of
-        :class:`~formation_mj.references.LeaderPath` (updated in place).
+        :class:`~formation_mj.control.references.LeaderPath` (updated in place).
     switch : the arguments of :func:`switch_update` from ``p_form`` to
         ``state`` (:meth:`FormationSwitch.kernel_args`).
-    obstacles : :attr:`formation_mj.geometry.ObstacleIndex.tables`.
+    obstacles : :attr:`formation_mj.world.geometry.ObstacleIndex.tables`.
     oac_leader, oac_followers, vac : ``tables`` of the fuzzy controllers.
     gains : (len(GAIN_ROWS), n) per-robot gains and limits.
     kp_schedule : [Kp_min, Kp_max, d_c1, d_c2] of the followers, eq. (11).

@@ -1,7 +1,7 @@
 """The closed loop: scenario → scene → plant → references → controllers → wheels.
 
 One control step for all robots at once, one compiled call
-(:func:`formation_mj.control.step.control_step`):
+(:func:`formation_mj.control.cosic2013.step.control_step`):
 
 1. read poses and wheel speeds from the plant;
 2. leader reference from the planned trajectory; the realised leader path
@@ -28,18 +28,18 @@ from typing import Protocol
 
 import numpy as np
 
-from formation_mj.contacts import ContactSamples, concat_samples, merge_events
-from formation_mj.control.combined import SATURATION_POLICIES
-from formation_mj.control.fuzzy import ObstacleFuzzy, VehicleFuzzy
-from formation_mj.control.step import GAIN_ROWS, SERIES, control_step
+from formation_mj.control.cosic2013.combined import SATURATION_POLICIES
+from formation_mj.control.cosic2013.fuzzy import ObstacleFuzzy, VehicleFuzzy
+from formation_mj.control.cosic2013.step import GAIN_ROWS, SERIES, control_step
+from formation_mj.control.planner import PlanningError, Trajectory, plan_leader_trajectory
+from formation_mj.control.references import LeaderPath
 from formation_mj.control.switching import FormationSwitch
-from formation_mj.geometry import FleetGeometry, ObstacleIndex
-from formation_mj.geometry import wrap_angle as wrap
-from formation_mj.planner import PlanningError, Trajectory, plan_leader_trajectory
-from formation_mj.plants import PhysicsError, Plant, make_plant
-from formation_mj.references import LeaderPath
 from formation_mj.scenario import Scenario, ScenarioError
-from formation_mj.scene import PhysicalVariation, default_wheel_friction
+from formation_mj.world.contacts import ContactSamples, concat_samples, merge_events
+from formation_mj.world.geometry import FleetGeometry, ObstacleIndex
+from formation_mj.world.geometry import wrap_angle as wrap
+from formation_mj.world.plants import PhysicsError, Plant, make_plant
+from formation_mj.world.scene import PhysicalVariation, default_wheel_friction
 
 
 @dataclass(frozen=True)
@@ -279,7 +279,7 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
              observers: Sequence[StepObserver] = ()) -> Record:
     """Run the closed loop for the scenario's duration.
 
-    A :class:`~formation_mj.plants.PhysicsError` ends the run early; the
+    A :class:`~formation_mj.world.plants.PhysicsError` ends the run early; the
     record then holds the steps done and ``failure`` says why. Observers
     see every step as it is recorded and are closed however the loop ends.
     """
@@ -365,7 +365,7 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
 
 
 def contact_events(prep: Prepared, rec: Record) -> list[dict]:
-    """Contact events of the run (merged per pair, see :mod:`formation_mj.contacts`)."""
+    """Contact events of the run (merged per pair, see :mod:`formation_mj.world.contacts`)."""
     gap = (prep.scenario.physics.timestep if prep.plant.kind == "mujoco"
            else prep.scenario.control.control_period)
     assert rec.contacts is not None

@@ -37,7 +37,7 @@ Three implementations of the same controllers are provided:
 * :func:`build_skfuzzy_oac` and :func:`build_skfuzzy_vac`: the same
   controllers built independently with ``skfuzzy.control``, used as the
   reference by the tests and by the benchmark
-  ``python -m formation_mj.control.fuzzy``.
+  ``python -m formation_mj.control.cosic2013.fuzzy``.
 
 Conventions
 -----------
@@ -1412,7 +1412,7 @@ def evaluate_skfuzzy(
     return out
 
 
-# -- benchmark: python -m formation_mj.control.fuzzy ---------------------------------------
+# -- benchmark: python -m formation_mj.control.cosic2013.fuzzy ------------------------
 
 
 def random_inputs(

@@ -1,7 +1,7 @@
 """Fleet geometry and limits as plain arrays: what the controllers may know.
 
 Everything here is *read from the compiled MJCF model* by
-:func:`formation_mj.scene.fleet_geometry` (one source of truth); this module
+:func:`formation_mj.world.scene.fleet_geometry` (one source of truth); this module
 only holds the values and never imports mujoco, so the controllers can use it.
 """
 

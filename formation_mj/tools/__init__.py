@@ -1,0 +1,1 @@
+"""The commands' work: output folders, expectations and check, sweeps, compare, bench."""
