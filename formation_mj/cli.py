@@ -46,7 +46,8 @@ from pathlib import Path
 from typing import Any
 
 from formation_mj.errors import UsageError
-from formation_mj.scenario import PLANTS, ScenarioError, load_scenario, parse_value
+from formation_mj.scenario import PLANTS, ScenarioError, load_scenario
+from formation_mj.tools.options import cli_overrides
 from formation_mj.tools.signals import StopFlag
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -82,21 +83,6 @@ class _Progress:
             self._bar.stop()
 
 
-def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``--set``, ``--duration`` and ``--seed`` options as dotted overrides."""
-    out: dict[str, Any] = {}
-    for item in args.set or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ScenarioError(args.scenario, "--set", f"expected dotted.key=value, got {item!r}")
-        out[key.strip()] = parse_value(value.strip())
-    if args.duration is not None:
-        out["duration"] = args.duration
-    if args.seed is not None:
-        out["seed"] = args.seed
-    return out
-
-
 def _summary(metrics: dict[str, Any], out_dir: Path) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -105,7 +91,7 @@ def _summary(metrics: dict[str, Any], out_dir: Path) -> None:
         return "-" if v is None else f"{v:.{digits}f}"
 
     table = Table(title=f"{metrics['scenario']} on the {metrics['plant']} plant "
-                  f"({metrics['preset']} gains)")
+                  f"({metrics['controller_label']})")
     for col in ("robot", "rms track [m]", "max track [m]", "formation [m]",
                 "min clearance [m]", "saturated", "path [m]"):
         table.add_column(col, justify="right")
@@ -132,96 +118,33 @@ def _summary(metrics: dict[str, Any], out_dir: Path) -> None:
 CliError = UsageError
 
 
-class _Interrupted(Exception):
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-class _StopOnSignal(StopFlag):
-    """Turn SIGINT/SIGTERM during a run into a clean stop at a control-step boundary.
-
-    A :class:`~formation_mj.simulation.StepObserver` placed after the MCAP
-    sink: while :meth:`armed`, the signal handlers only set a flag, and the
-    next ``on_step`` raises :class:`_Interrupted`, so no sink is cut in the
-    middle of a message. It also keeps the record, which ``simulate`` does
-    not return when it is interrupted.
-    """
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.rec: Any = None
-
-    def on_step(self, k: int, rec: Any) -> None:
-        self.rec = rec
-        if self.signum is not None:
-            raise _Interrupted(self.signum)
-
-    def close(self, rec: Any) -> None:
-        self.rec = rec
-
-
 def cmd_run(args: argparse.Namespace) -> int:
-    from formation_mj.metrics import compute_metrics
-    from formation_mj.simulation import prepare, simulate
-    from formation_mj.sinks.tables import write_metrics, write_timeseries
-    from formation_mj.tools.outputs import OutputKept, atomic_directory, check_output_dir
+    from formation_mj.tools.outputs import OutputKept
+    from formation_mj.tools.pipeline import run
 
     sc = load_scenario(args.scenario, plant=args.plant, overrides=cli_overrides(args))
     out_dir = Path(args.out) if args.out else Path("runs") / sc.name
-    # Before anything is simulated: the folder may be replaced, or the run stops here.
-    check_output_dir(out_dir, args.overwrite, inputs=[args.scenario])
-    prep = prepare(sc)
+    dropped = {"rrd": args.no_rrd, "mcap": args.no_mcap, "figures": args.no_figures}
     progress = _Progress(f"{sc.name} ({sc.plant})", enabled=sys.stderr.isatty())
-    stop = _StopOnSignal()
-    interrupted: _Interrupted | None = None
+    stop = StopFlag()
     # Armed until the outputs are in place: a signal during the run stops it at
     # the next control step, one while the outputs are written waits for them.
     with stop.armed():
         try:
-            with atomic_directory(out_dir, "run", args.overwrite,
-                                  inputs=[args.scenario]) as tmp:
-                observers: list[Any] = []
-                if not args.no_mcap:
-                    from formation_mj.sinks.mcap_log import McapSink
-
-                    observers.append(McapSink(tmp / "run.mcap", prep))
-                observers.append(stop)
-                wall0 = time.perf_counter()
-                try:
-                    rec = simulate(prep, progress=progress, observers=observers)
-                except _Interrupted as exc:
-                    interrupted = exc
-                    rec = stop.rec
-                    rec.wall_time_s = time.perf_counter() - wall0
-                    t_stop = rec.steps * sc.control.control_period
-                    rec.failure = (f"interrupted by {exc} at t = {t_stop:.2f} s "
-                                   f"({rec.steps} of {sc.n_steps} control steps)")
-                finally:
-                    progress.close()
-                metrics = compute_metrics(prep, rec)
-                write_metrics(tmp / "metrics.json", metrics)
-                write_timeseries(tmp / "timeseries.parquet", rec, prep.geometry.robot_names)
-                if not args.no_rrd:
-                    from formation_mj.sinks.rerun_log import write_rrd
-
-                    write_rrd(tmp / "run.rrd", prep, rec, metrics)
-                if not args.no_figures:
-                    from formation_mj.sinks.figures import figure_data_from_run, write_figures
-
-                    write_figures(tmp, figure_data_from_run(prep.geometry.robot_names, rec,
-                                                            metrics))
+            res = run(sc, out_dir, sinks=[k for k, off in dropped.items() if not off],
+                      overwrite=args.overwrite, inputs=[sc.source], progress=progress,
+                      stop=stop.reason)
         except OutputKept as exc:
             print(f"formation-mj: {exc}", file=sys.stderr)
             return EXIT_FAILED
-    if interrupted is None and stop.signum is not None:
-        interrupted = _Interrupted(stop.signum)
-    _summary(metrics, out_dir)
-    if interrupted is not None:
-        print(f"formation-mj: {rec.failure or f'interrupted by {interrupted}'}; "
-              f"run written to {out_dir}/", file=sys.stderr)
-        return 128 + interrupted.signum
-    return EXIT_OK if metrics["completed"] else EXIT_FAILED
+        finally:
+            progress.close()
+    _summary(res.metrics, out_dir)
+    if stop.signum is not None:
+        why = res.record.failure or f"interrupted by {signal.Signals(stop.signum).name}"
+        print(f"formation-mj: {why}; run written to {out_dir}/", file=sys.stderr)
+        return 128 + stop.signum
+    return EXIT_OK if res.completed else EXIT_FAILED
 
 
 def cmd_view(args: argparse.Namespace) -> int:

@@ -130,8 +130,7 @@ def run_scenario(path_or_scenario: str | Path | Scenario | Mapping[str, Any],
         path or the TOML tree instead); only ``duration``, ``seed``,
         ``description`` and ``name`` can be replaced on one.
     """
-    from formation_mj.metrics import compute_metrics
-    from formation_mj.simulation import prepare, simulate
+    from formation_mj.tools.pipeline import run
 
     ov = {**_dotted(overrides or {}), **_dotted(kw_overrides)}
     if isinstance(path_or_scenario, Scenario):
@@ -151,9 +150,8 @@ def run_scenario(path_or_scenario: str | Path | Scenario | Mapping[str, Any],
         sc = parse_scenario(dict(path_or_scenario), "<mapping>", plant=plant, overrides=ov)
     else:
         sc = load_scenario(path_or_scenario, plant=plant, overrides=ov)
-    prep = prepare(sc)
-    rec = simulate(prep)
-    return ScenarioResult(sc, prep, rec, compute_metrics(prep, rec))
+    res = run(sc)
+    return ScenarioResult(sc, res.prepared, res.record, res.metrics)
 
 
 # --------------------------------------------------------------------------

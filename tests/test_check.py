@@ -134,12 +134,12 @@ def test_scenario_rejected_by_prepare_exits_2_and_is_an_error_in_junit(tmp_path,
 
 
 def test_a_crashing_run_exits_1_and_is_an_error(tmp_path, capsys, monkeypatch):
-    import formation_mj.simulation as sim
+    import formation_mj.tools.pipeline as pipeline
 
     def boom(*args, **kwargs):
         raise RuntimeError("simulated crash")
 
-    monkeypatch.setattr(sim, "simulate", boom)  # jobs=1 runs in this process
+    monkeypatch.setattr(pipeline, "simulate", boom)  # jobs=1 runs in this process
     path = write(tmp_path, "good.toml", GOOD)
     junit = tmp_path / "r.xml"
     assert main(["check", str(path), "--jobs", "1", "--junit", str(junit)]) == 1

@@ -9,7 +9,12 @@ import pytest
 from conftest import MINIMAL
 
 from formation_mj.scenario import ScenarioError, load_scenario, parse_scenario
-from formation_mj.scenario.expect import ExpectationError, key_specs, parse_expect
+from formation_mj.scenario.expect import (
+    ExpectationError,
+    controller_specs,
+    key_specs,
+    parse_expect,
+)
 from formation_mj.tools.expectations import evaluate, format_event, report
 
 ROBOTS = ("leader", "follower1", "follower2")
@@ -307,8 +312,19 @@ def test_every_key_has_a_passing_and_failing_test_above():
     tested = {"reach_goal_within_s", "convoy_switches_min", "max_robot_robot_contacts",
               "max_robot_obstacle_contacts", "max_penetration_m", "min_obstacle_clearance_m",
               "min_robot_gap_m", "max_rms_tracking_error_m", "max_rms_formation_error_m",
-              "max_saturation_fraction", "min_vac_correction_rad_s"}
+              "max_saturation_fraction"}
     assert set(key_specs()) == tested
+    # ... and the keys the built-in controllers declare.
+    assert set(controller_specs()) >= {"min_vac_correction_rad_s"}
+
+
+def test_a_controller_key_of_another_controller_is_not_applicable():
+    """min_vac_correction_rad_s is cosic2013's: a run of another controller has no VAC."""
+    m = metrics(follower1={"max_vac_correction_rad_s": 12.0})
+    m["controller"] = "orca"
+    r = rows({"min_vac_correction_rad_s": 10.0}, m)["min_vac_correction_rad_s"]
+    assert r.passed and r.measured is None and r.measured_text == "n/a (orca)"
+    assert "declared by controller cosic2013" in r.note
 
 
 def test_plant_specific_limit_changes_the_verdict():

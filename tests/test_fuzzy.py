@@ -6,7 +6,7 @@ same controllers and against values computed by hand from the default
 (1/3, 2/3, 1), large (2/3, 1, 1); mirrored for the negative sets). Each
 agreement test runs both evaluation paths: the batched ``evaluate`` (the numba
 kernel ``mamdani_batch``, a loop of ``mamdani_one``, which the closed loop
-uses) and the independent scalar reference ``evaluate_one`` (plain Python).
+uses) and ``mamdani_one`` called one robot at a time.
 """
 
 from __future__ import annotations
@@ -20,26 +20,29 @@ import numpy as np
 import pytest
 
 from formation_mj.control.cosic2013.fuzzy import (
+    MamdaniTables,
+    ObstacleFuzzy,
+    VehicleFuzzy,
+    mamdani_batch,
+    mamdani_one,
+)
+from formation_mj.control.cosic2013.fuzzy_design import (
     BEARING_LABELS,
     OUTPUT_LABELS,
     VAC_RULES,
     FuzzyDesign,
-    MamdaniTables,
-    ObstacleFuzzy,
-    VehicleFuzzy,
+    trapezoid_membership,
+)
+from formation_mj.control.cosic2013.fuzzy_reference import (
     build_skfuzzy_oac,
     build_skfuzzy_vac,
     evaluate_skfuzzy,
-    mamdani_batch,
-    mamdani_one,
     random_inputs,
-    trapezoid_membership,
 )
 
 PI = math.pi
 EXACT = 1e-9  # agreement with skfuzzy (measured ~4e-15)
 ROUNDING = 1e-12  # hand-computed values and symmetries
-PATHS = 1e-15  # scalar reference path against the batched one (measured ~6e-16)
 SMALL_BATCH = 10  # a batch size for the shape/broadcast checks
 D_KO_FOLLOWER, D_KO_LEADER, D_KV = 0.4, 0.6, 0.6  # paper, Section 5 [m]
 
@@ -80,9 +83,11 @@ def _special_bearings(design: FuzzyDesign) -> list[float]:
 
 
 def _one_at_a_time(fz: ObstacleFuzzy | VehicleFuzzy, *inputs: np.ndarray) -> np.ndarray:
-    """evaluate_one() robot by robot (flattened): the scalar reference path."""
+    """mamdani_one() robot by robot (flattened), as the closed loop's step calls it."""
     flat = [np.ravel(x) for x in inputs]
-    return np.array([fz.evaluate_one(*(x[i] for x in flat)) for i in range(flat[0].size)])
+    if len(flat) == 2:
+        flat.append(np.zeros_like(flat[0]))
+    return np.array([mamdani_one(fz.tables, *(x[i] for x in flat)) for i in range(flat[0].size)])
 
 
 def _assert_matches(ours: np.ndarray, ref: np.ndarray, what: str, *inputs: np.ndarray) -> None:
@@ -113,7 +118,7 @@ def test_oac_matches_skfuzzy(design: FuzzyDesign, d_k: float, n_random: int) -> 
     ref = evaluate_skfuzzy(build_skfuzzy_oac(design, d_k), d, a)
     assert d.size > SMALL_BATCH
     _assert_matches(oac.evaluate(d, a), ref, f"batched, d_k={d_k}", d, a)
-    _assert_matches(_one_at_a_time(oac, d, a), ref, f"scalar, d_k={d_k}", d, a)
+    _assert_matches(_one_at_a_time(oac, d, a), ref, f"one at a time, d_k={d_k}", d, a)
     assert np.count_nonzero(ref) > 0.7 * n_random, "most random inputs should fire a rule"
 
 
@@ -126,7 +131,7 @@ def test_vac_matches_skfuzzy(design: FuzzyDesign) -> None:
     vac = VehicleFuzzy(D_KV, design)
     ref = evaluate_skfuzzy(build_skfuzzy_vac(design, D_KV), d, a, v)
     _assert_matches(vac.evaluate(d, a, v), ref, "batched", d, a, v)
-    _assert_matches(_one_at_a_time(vac, d, a, v), ref, "scalar", d, a, v)
+    _assert_matches(_one_at_a_time(vac, d, a, v), ref, "one at a time", d, a, v)
 
 
 def test_overridden_design_matches_skfuzzy() -> None:
@@ -147,11 +152,11 @@ def test_overridden_design_matches_skfuzzy() -> None:
     vac = VehicleFuzzy(0.5, design)
     ref = evaluate_skfuzzy(build_skfuzzy_vac(design, 0.5), d, a, v)
     _assert_matches(vac.evaluate(d, a, v), ref, "batched", d, a, v)
-    _assert_matches(_one_at_a_time(vac, d, a, v), ref, "scalar", d, a, v)
+    _assert_matches(_one_at_a_time(vac, d, a, v), ref, "one at a time", d, a, v)
     oac = ObstacleFuzzy(0.5, design)
     ref = evaluate_skfuzzy(build_skfuzzy_oac(design, 0.5), d, a)
     _assert_matches(oac.evaluate(d, a), ref, "batched OAC", d, a)
-    _assert_matches(_one_at_a_time(oac, d, a), ref, "scalar OAC", d, a)
+    _assert_matches(_one_at_a_time(oac, d, a), ref, "one at a time, OAC", d, a)
 
 
 @pytest.mark.parametrize(("make", "d_k"), [(ObstacleFuzzy, D_KO_FOLLOWER), (VehicleFuzzy, D_KV)])
@@ -173,7 +178,7 @@ def test_epsilon_sliver_below_activation_distance_matches_skfuzzy(
         ref = evaluate_skfuzzy(build_skfuzzy_oac(design, d_k), d, a)
     assert np.max(np.abs(ref)) > 0.1, "the sliver is not trivially 0"
     _assert_matches(fz.evaluate(*inputs), ref, "batched", *inputs)
-    _assert_matches(_one_at_a_time(fz, *inputs), ref, "scalar", *inputs)
+    _assert_matches(_one_at_a_time(fz, *inputs), ref, "one at a time", *inputs)
 
 
 @pytest.mark.parametrize(
@@ -189,19 +194,19 @@ def test_epsilon_sliver_below_activation_distance_matches_skfuzzy(
         ),
     ],
 )
-def test_scalar_and_batched_paths_agree(design: FuzzyDesign) -> None:
-    """The scalar reference path and the batched one give the same dw' to a
-    few ulps, also in the epsilon sliver below d_k."""
+def test_the_sliver_below_d_k_matches_skfuzzy(design: FuzzyDesign) -> None:
+    """In the few ulps below d_k the aggregated area is below machine epsilon and
+    skfuzzy floors it: the kernel follows it there too, for every design."""
     rng = np.random.default_rng(13)
-    d, a, v = random_inputs(rng, 2000, D_KV, design)
+    d, a, v = random_inputs(rng, 200, D_KV, design)
     d[:100] = D_KV - rng.integers(1, 60, 100) * np.spacing(D_KV)
-    for fz, inputs in (
-        (ObstacleFuzzy(D_KV, design), (d, a)),
-        (VehicleFuzzy(D_KV, design), (d, a, v)),
+    for fz, system, inputs in (
+        (ObstacleFuzzy(D_KV, design), build_skfuzzy_oac(design, D_KV), (d, a)),
+        (VehicleFuzzy(D_KV, design), build_skfuzzy_vac(design, D_KV), (d, a, v)),
     ):
-        large = fz.evaluate(*inputs)
-        small = _one_at_a_time(fz, *inputs)
-        np.testing.assert_allclose(small, large, rtol=0, atol=PATHS)
+        ref = evaluate_skfuzzy(system, *inputs)
+        _assert_matches(fz.evaluate(*inputs), ref, "batched", *inputs)
+        _assert_matches(_one_at_a_time(fz, *inputs), ref, "one at a time", *inputs)
 
 
 # -- values computed by hand ---------------------------------------------------------------
@@ -375,7 +380,7 @@ def test_broadcasting_and_shapes(oac: ObstacleFuzzy, vac: VehicleFuzzy) -> None:
         out,
         _one_at_a_time(oac, *np.broadcast_arrays(d, a)).reshape(4, SMALL_BATCH),
         rtol=0,
-        atol=PATHS,
+        atol=0.0,
     )
     d_nan = d.copy()
     d_nan[1, 2] = np.nan
@@ -433,7 +438,7 @@ def test_tables_are_frozen_plain_arrays(oac: ObstacleFuzzy, vac: VehicleFuzzy) -
     for fz in (oac, vac):
         tables = fz.tables
         assert tables is fz.tables  # built once
-        assert type(tables) is tuple and len(tables) == 15
+        assert isinstance(tables, MamdaniTables) and len(tables) == 15
         for arr in tables:
             assert isinstance(arr, np.ndarray)
             assert arr.dtype in (np.float64, np.int64)

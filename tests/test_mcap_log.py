@@ -117,7 +117,8 @@ def test_decoded_poses_equal_the_parquet_values(run_dir):
 
 
 def test_controller_signals_equal_the_parquet_values(run_dir):
-    from formation_mj.sinks.mcap_log import CONTROLLER_SIGNALS
+    from formation_mj.control.cosic2013.controller import Cosic2013
+    from formation_mj.sinks.mcap_log import controller_channels
 
     mcap = run_dir / "run.mcap"
     for name in ROBOTS:
@@ -136,11 +137,15 @@ def test_controller_signals_equal_the_parquet_values(run_dir):
         for _, _, msg in ctrl:
             for j in msg.joints:
                 values[j.name].append(j.position)
-        assert list(values) == [s for s, _ in CONTROLLER_SIGNALS]
-        for col in ("tracking_error", "k1", "k2", "k3", "kp", "dw_oac", "dw_vac", "d_to", "d_tv"):
+        # The controller's declared signals, between the testbed's common ones.
+        names = [s for s, _ in controller_channels(Cosic2013.signals)]
+        assert list(values) == names
+        assert names[1:-4] == [s.name for s in Cosic2013.signals]
+        for col in ("tracking_error", *names[1:-4], "d_to", "d_tv"):
             np.testing.assert_array_equal(values[col], ts[col])
         np.testing.assert_array_equal(values["saturated"], ts["saturated"].astype(float))
-        np.testing.assert_array_equal(np.array(values["convoy"]) > 0, ts["mode"] != "formation")
+        labels = np.array(Cosic2013.modes)[np.array(values["mode"], dtype=int)]
+        np.testing.assert_array_equal(labels, ts["mode"])
 
 
 def test_scene_shows_obstacles_bodies_and_paths(run_dir):
@@ -236,7 +241,7 @@ def test_zeros_and_non_finite_values_are_written_as_protobuf_does(tmp_path):
     """Proto3 leaves out +0.0 of plain doubles, keeps -0.0, NaN, inf and set optionals."""
     from formation_mj.scenario import load_scenario
     from formation_mj.simulation import prepare, simulate
-    from formation_mj.sinks.mcap_log import McapSink
+    from formation_mj.sinks.mcap_log import McapLog
 
     sc = load_scenario(SCENARIOS / "paper.toml", plant="kinematic",
                        overrides={"duration": 1.5})
@@ -247,10 +252,10 @@ def test_zeros_and_non_finite_values_are_written_as_protobuf_does(tmp_path):
     for arr in rec.series.values():
         hit = rng.random(arr.shape) < 0.05
         arr[hit] = rng.choice(special, int(hit.sum()))
-    rec.convoy[rng.random(rec.steps) < 0.1] = 0.5
+    rec.mode[rng.random(rec.steps) < 0.1] = 1
     rec.saturated[rng.random(rec.saturated.shape) < 0.3] = True
     steps = rec.steps
-    sink = McapSink(tmp_path / "special.mcap", prep, chunk_period=0.37)
+    sink = McapLog(tmp_path / "special.mcap", prep, chunk_period=0.37)
     with np.errstate(invalid="ignore"):  # sin/cos of an infinite heading
         for k in range(steps):
             rec.steps = k + 1

@@ -10,7 +10,8 @@ from conftest import MINIMAL
 
 from formation_mj.cli import main
 from formation_mj.scenario import ScenarioError, load_scenario
-from formation_mj.simulation.loop import _SensorActuatorNoise, prepare
+from formation_mj.simulation import prepare
+from formation_mj.simulation.noise import SensorActuatorNoise
 from formation_mj.world.plants import make_plant
 from formation_mj.world.scene import PhysicalVariation
 
@@ -68,7 +69,7 @@ def test_kinematic_plant_ignores_physical_variation(write_scenario):
 
 def test_measurement_and_actuation_noise_statistics():
     rng = np.random.default_rng(0)
-    noise = _SensorActuatorNoise(rng, np.array([0.01, 0.01, 0.02]), 0.5)
+    noise = SensorActuatorNoise(rng, np.array([0.01, 0.01, 0.02]), 0.5)
     truth = np.zeros((20000, 3))
     err = noise.measure(truth)
     np.testing.assert_allclose(err.std(axis=0), [0.01, 0.01, 0.02], rtol=0.03)

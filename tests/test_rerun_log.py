@@ -12,6 +12,8 @@ import pytest
 from conftest import SCENARIOS
 
 from formation_mj.cli import main
+from formation_mj.control.cosic2013.controller import Cosic2013
+from formation_mj.sinks.rerun_log import group_path, signal_groups
 
 DURATION = 3.0
 ROW_ID = "rerun.controls.RowId"
@@ -89,8 +91,8 @@ def test_recording_has_the_expected_entities_one_row_per_step(run_dir):
         for geom in ("chassis", "heading", "bumper", "left_tyre", "right_tyre"):
             assert f"{base}/{geom}" in static
         per_step += [base, f"/world/robots/{name}/path", f"/world/robots/{name}/reference"]
-        per_step += [f"/plots/{p}/{name}" for p in
-                     ("x", "y", "phi", "tracking_error", "wheels", "cc", "corrections", "kp")]
+        per_step += [f"/plots/{p}/{name}" for p in ("x", "y", "phi", "tracking_error", "wheels")]
+        per_step += [f"/{group_path(g)}/{name}" for g in signal_groups(Cosic2013.signals)]
         if name != "leader":
             per_step.append(f"/world/robots/{name}/slot")
     t_ns = np.round(np.arange(steps) * 0.01 * 1e9).astype(np.int64)
@@ -135,9 +137,12 @@ def test_logged_values_equal_the_parquet_values(run_dir):
              ts["wheel_right"][mine]]))
         lim = json.loads((run_dir / "metrics.json").read_text())["wheel_speed_max_rad_s"][name]
         np.testing.assert_allclose(w[:, 4:], np.tile([lim, -lim], (len(w), 1)))
-        cc = _flat(temporal[f"/plots/cc/{name}"]["Scalars:scalars"])
-        np.testing.assert_array_equal(cc, np.column_stack(
-            [ts["k1"][mine], ts["k2"][mine], ts["k3"][mine]]))
+        for group, sigs in signal_groups(Cosic2013.signals).items():
+            got = _flat(temporal[f"/{group_path(group)}/{name}"]["Scalars:scalars"])
+            np.testing.assert_array_equal(got, np.column_stack(
+                [ts[s.name][mine] for s in sigs]))
+        assert [s.name for s in signal_groups(Cosic2013.signals)["CC weights K1 K2 K3 (eq. 9)"]] \
+            == ["k1", "k2", "k3"]
         seg = _flat(temporal[f"/world/robots/{name}/path"]["LineStrips3D:strips"])
         # Each row: the segment from the previous step's position to this one's.
         np.testing.assert_allclose(seg[1:, [0, 1]], np.column_stack(
@@ -159,7 +164,7 @@ def test_path_strips_are_what_rerun_makes_of_the_segments(steps):
     assert ours.equals(theirs)
 
 
-def test_mode_label_shows_the_blend_while_ramping(tmp_path):
+def test_mode_label_is_the_controllers_mode(tmp_path):
     from formation_mj.metrics import compute_metrics
     from formation_mj.scenario import load_scenario
     from formation_mj.simulation import prepare, simulate
@@ -168,14 +173,13 @@ def test_mode_label_shows_the_blend_while_ramping(tmp_path):
     prep = prepare(load_scenario(SCENARIOS / "paper.toml", plant="kinematic",
                                  overrides={"duration": 0.5}))
     rec = simulate(prep)
-    rec.convoy[:] = np.linspace(-0.5, 1.5, rec.steps)
+    rec.mode[:] = np.arange(rec.steps) % 3
     write_rrd(tmp_path / "run.rrd", prep, rec, compute_metrics(prep, rec))
-    labels = [row[0] for row in _temporal(tmp_path / "run.rrd")["/world/mode"][
-        "Points3D:labels"].to_pylist()]
-    expected = ["formation" if v <= 0 else "convoy" if v >= 1 else f"ramp λ={v:.2f}"
-                for v in rec.convoy]
-    assert labels == expected
-    assert sum(s.startswith("ramp λ=") for s in labels) > 10
+    temporal = _temporal(tmp_path / "run.rrd")
+    labels = [row[0] for row in temporal["/world/mode"]["Points3D:labels"].to_pylist()]
+    assert labels == [("formation", "ramp", "convoy")[k % 3] for k in range(rec.steps)]
+    np.testing.assert_array_equal(_flat(temporal["/plots/mode"]["Scalars:scalars"]).ravel(),
+                                  np.arange(rec.steps) % 3)
 
 
 def test_obstacles_come_from_the_model(run_dir):
@@ -210,7 +214,8 @@ def test_blueprint_is_sent_with_the_recording(run_dir):
         if "VisibleTimeRanges:ranges" in table.column_names:
             ranges.append(entity)
     assert classes.count("3D") == 1
-    assert classes.count("TimeSeries") == 4 + 3 + 4  # Fig. 5, Fig. 6 (per robot), controller
+    # Fig. 5 (4), Fig. 6 (per robot), the controller's signal groups and the mode.
+    assert classes.count("TimeSeries") == 4 + 3 + len(signal_groups(Cosic2013.signals)) + 1
     assert "TextLog" in classes
     assert any("Fig. 5" in n for n in names) and any("Fig. 6" in n for n in names)
     assert "paper on the mujoco plant" in names

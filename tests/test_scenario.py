@@ -2,18 +2,29 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from conftest import MINIMAL, SCENARIOS
 
+from formation_mj.control.cosic2013.params import Cosic2013Config, FollowerGains, LeaderGains
 from formation_mj.scenario import ScenarioError, load_scenario, parse_value
-from formation_mj.scenario.params import FollowerGains, LeaderGains
+
+R, B = 0.06, 0.15  # the robot model's wheel radius and half track [m]
+
+
+def gains(sc):
+    """The cosic2013 gains in effect for the model's robot."""
+    return sc.control.config.gains(R, B)
 
 
 def test_minimal_gets_the_papers_defaults(write_scenario):
     sc = load_scenario(write_scenario())
-    assert sc.control.leader == LeaderGains()
-    assert sc.control.followers == FollowerGains()
-    assert sc.control.leader.a_v == 66.68 and sc.control.followers.k_vac == 27.0
+    assert sc.control.controller == "cosic2013"
+    assert sc.control.config == Cosic2013Config()
+    leader, followers = gains(sc)
+    assert leader == LeaderGains() and followers == FollowerGains()
+    assert leader.a_v == 66.68 and followers.k_vac == 27.0
+    np.testing.assert_array_equal(sc.wheel_speed_max, [15.0, 27.0])
     assert sc.robot_names == ("leader", "follower1")
     assert sc.obstacles[0].name == "obstacle1"
     assert sc.n_substeps == 5 and sc.n_steps == 400
@@ -23,9 +34,14 @@ def test_minimal_gets_the_papers_defaults(write_scenario):
 def test_preset_then_user_keys(write_scenario):
     text = MINIMAL + '\n[control]\npreset = "smooth"\n[control.leader]\na_phi = 1.0\n'
     sc = load_scenario(write_scenario(text))
-    assert sc.control.leader.a_v == pytest.approx(1 / 0.06)
-    assert sc.control.leader.a_phi == 1.0  # user key beats the preset
-    assert sc.control.followers.a_phi == pytest.approx(0.2 * 0.15 / 0.06)
+    leader, followers = gains(sc)
+    assert leader.a_v == 1 / R
+    assert leader.a_phi == 1.0  # user key beats the preset
+    assert followers.a_phi == 0.2 * B / R
+    # The same table under its own name, [control.cosic2013], is the same config.
+    new = (MINIMAL + '\n[control.cosic2013]\npreset = "smooth"\n'
+           '[control.cosic2013.leader]\na_phi = 1.0\n')
+    assert load_scenario(write_scenario(new)).control.config == sc.control.config
 
 
 def test_dotted_overrides_and_plant(write_scenario):
@@ -33,7 +49,7 @@ def test_dotted_overrides_and_plant(write_scenario):
                        overrides={"control.followers.k_oac": 14.0, "followers.1.q": -0.3,
                                   "duration": 2.0})
     assert sc.plant == "kinematic"
-    assert sc.control.followers.k_oac == 14.0
+    assert gains(sc)[1].k_oac == 14.0
     assert sc.followers[0].q == -0.3
     assert sc.duration == 2.0
 
@@ -87,6 +103,17 @@ def test_bad_input_names_file_key_and_problem(write_scenario, old, new, key, wor
     ("[control.followers]\nd_c2 = 0.1\n", "control.followers.d_c2", "must be > d_c1"),
     ("[control.followers]\nwheel_speed_max = 0\n", "control.followers.wheel_speed_max",
      "must be > 0"),
+    ("[control]\ncontroller = \"nope\"\n", "control.controller", "unknown controller 'nope'"),
+    ("[control]\ncontroller = 3\n", "control.controller", "expected a string"),
+    ("[control.cosic2013]\npreset = \"fast\"\n", "control.cosic2013.preset", "must be one of"),
+    ("[control.cosic2013.followers]\nk2_max = 2\n", "control.cosic2013.followers.k2_max",
+     "must be in [0, 1]"),
+    ("[control]\npreset = \"smooth\"\n[control.cosic2013]\npreset = \"paper\"\n",
+     "control.preset", "also given as control.cosic2013.preset"),
+    ("[control.gotoslot]\ngain = 1\n", "control.gotoslot", "unknown key"),
+    ("[control]\ncosic2013 = 3\n", "control.cosic2013", "expected the table of controller"),
+    ("[control.cosic2013.leader]\nwheel_speed_max = 20\n",
+     "control.cosic2013.leader.wheel_speed_max", "a wheel limit is the robot's"),
     ("[physics]\ntimestep = 0\n", "physics.timestep", "must be > 0"),
     ("[switching]\nramp_time = 1.0\n", "switching.ramp_time", "unknown key"),
     ("[[followers]]\nname = \"follower1\"\nstart = [3, 3, 0]\np = 1\nq = 0\n",
@@ -103,6 +130,33 @@ def test_bad_sections(write_scenario, extra, key, words):
         load_scenario(write_scenario(MINIMAL + extra))
     assert info.value.key.startswith(key.split("[")[0])
     assert words in info.value.problem, str(info.value)
+
+
+def test_wheel_limits_are_the_robots_and_the_older_keys_still_set_them(write_scenario):
+    own = MINIMAL.replace("start = [0.0, 0.0, 0.0]",
+                          "start = [0.0, 0.0, 0.0]\nwheel_speed_max = 12")
+    own = own.replace("q = 0.4\n", "q = 0.4\nwheel_speed_max = 20\n", 1)
+    np.testing.assert_array_equal(load_scenario(write_scenario(own)).wheel_speed_max, [12, 20])
+    old = MINIMAL + "[control.leader]\nwheel_speed_max = 12\n[control.followers]\n" \
+                    "wheel_speed_max = 20\nk_oac = 14\n"
+    sc = load_scenario(write_scenario(old))
+    np.testing.assert_array_equal(sc.wheel_speed_max, [12, 20])
+    assert gains(sc)[1].k_oac == 14
+    with pytest.raises(ScenarioError, match=r"also set as leader\.wheel_speed_max"):
+        load_scenario(write_scenario(own + "[control.leader]\nwheel_speed_max = 10\n"))
+
+
+def test_a_set_of_the_older_name_changes_the_key_where_the_file_has_it(write_scenario):
+    """``--set control.preset=paper`` on a file with [control.cosic2013] preset, and
+    ``--set control.cosic2013.preset=smooth`` on one with [control] preset."""
+    new = write_scenario(MINIMAL + '[control.cosic2013]\npreset = "smooth"\n', "new.toml")
+    old = write_scenario(MINIMAL + '[control]\npreset = "smooth"\n', "old.toml")
+    assert load_scenario(new, overrides={"control.preset": "paper"}).control.config.preset == \
+        "paper"
+    assert load_scenario(old, overrides={"control.cosic2013.preset": "paper"}).control.config \
+        .preset == "paper"
+    sc = load_scenario(new, overrides={"control.followers.k_vac": 0.0})
+    assert gains(sc)[1].k_vac == 0.0 and sc.control.config.preset == "smooth"
 
 
 def test_followers_must_be_an_array_of_tables(write_scenario):

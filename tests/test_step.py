@@ -16,13 +16,33 @@ from conftest import SCENARIOS
 
 from formation_mj.control.cosic2013.combined import cc_weights, combine, saturate
 from formation_mj.control.cosic2013.fuzzy import ObstacleFuzzy, VehicleFuzzy
+from formation_mj.control.cosic2013.params import Cosic2013Config
 from formation_mj.control.cosic2013.ttc import integrate_error, scheduled_kp, ttc
 from formation_mj.control.neighbours import nearest_obstacle, nearest_robot
 from formation_mj.control.references import LeaderPath, slot_poses
 from formation_mj.control.switching import FormationSwitch
 from formation_mj.scenario import load_scenario
-from formation_mj.simulation.loop import Prepared, Record, _gain_rows, prepare, simulate
+from formation_mj.simulation import Prepared, Record, prepare, simulate
 from formation_mj.world.geometry import ObstacleIndex, wrap_angle
+
+
+def gain_rows(sc, g) -> tuple[dict[str, np.ndarray], object, object]:
+    """Per-robot gain arrays (row 0 the leader) and the leader's / followers' gains."""
+    cfg = sc.control.config or Cosic2013Config()
+    lg, fg = cfg.gains(float(g.wheel_radius[0]), float(g.half_track[0]))
+    nf = g.n_robots - 1
+
+    def row(leader: float, follower: float) -> np.ndarray:
+        return np.array([leader] + [follower] * nf, dtype=float)
+
+    return {
+        "ti": row(lg.ti, fg.ti), "k": row(lg.k, fg.k), "d0": row(lg.d0, fg.d0),
+        "a_v": row(lg.a_v, fg.a_v), "a_phi": row(lg.a_phi, fg.a_phi),
+        "k_oac": row(lg.k_oac, fg.k_oac), "k_vac": row(0.0, fg.k_vac),
+        "k1_min": row(lg.k1_min, fg.k1_min), "k2_max": row(lg.k2_max, fg.k2_max),
+        "k3_max": row(0.0, fg.k3_max), "d_ko": row(lg.d_ko, fg.d_ko),
+        "d_kv": row(1.0, fg.d_kv),
+    }, lg, fg
 
 
 def reference_simulate(prep: Prepared) -> Record:
@@ -31,14 +51,14 @@ def reference_simulate(prep: Prepared) -> Record:
     n, nf = g.n_robots, g.n_robots - 1
     h = sc.control.control_period
     steps = sc.n_steps
-    gains = _gain_rows(sc)
-    fg = sc.control.followers
+    gains, lg, fg = gain_rows(sc, g)
     fp = g.footprint_radius
-    oac_leader = ObstacleFuzzy(sc.control.leader.d_ko)
+    oac_leader = ObstacleFuzzy(lg.d_ko)
     oac_followers = ObstacleFuzzy(fg.d_ko)
     vac = VehicleFuzzy(fg.d_kv)
     index = ObstacleIndex(g.obstacle_centers, g.obstacle_radii)
-    rec = Record.allocate(steps, n)
+    rec = Record.allocate(steps, n, ("k1", "k2", "k3", "kp", "dw_oac", "dw_vac", "convoy"),
+                          ("formation", "ramp", "convoy"))
     ser = rec.series
     pose = plant.poses()
     path = LeaderPath(pose[0], capacity=steps + 1)
@@ -54,7 +74,7 @@ def reference_simulate(prep: Prepared) -> Record:
     lead_xy, lead_phi, lead_vel = traj.sample(t_all)
     lead_sigma = traj.s_at(t_all)
     e_int = np.zeros((n, 2))
-    kp = np.full(n, sc.control.leader.kp)
+    kp = np.full(n, lg.kp)
     prev_pose = pose.copy()
     prev_ref = None
     for k in range(steps):
@@ -99,7 +119,7 @@ def reference_simulate(prep: Prepared) -> Record:
         k1, k2, k3 = cc_weights(obs.gap, d_tv, gains["k1_min"], gains["k2_max"],
                                 gains["k3_max"], gains["d_ko"], gains["d_kv"])
         w_l, w_r = combine(out.w_left, out.w_right, dw_oac, dw_vac, k1, k2, k3)
-        w_l, w_r, sat = saturate(w_l, w_r, g.wheel_speed_max, sc.control.saturation)
+        w_l, w_r, sat = saturate(w_l, w_r, g.wheel_speed_max, sc.control.config.saturation)
         e_int = integrate_error(e_int, out, sat, h)
         rec.t[k] = k * h
         for name, val in (
@@ -116,7 +136,8 @@ def reference_simulate(prep: Prepared) -> Record:
         ser["formation_y"][k, 1:] = both_xy[nf:, 1]
         ser["formation_x"][k, 0], ser["formation_y"][k, 0] = pose[0, 0], pose[0, 1]
         rec.saturated[k] = sat
-        rec.convoy[k] = state.lam
+        ser["convoy"][k] = state.lam
+        rec.mode[k] = 0 if state.lam <= 0.0 else 2 if state.lam >= 1.0 else 1
         plant.step(np.stack([w_l, w_r], axis=1))
         rec.steps = k + 1
     return rec
@@ -133,7 +154,7 @@ def test_compiled_step_equals_the_composed_reference(plant: str, duration: float
     assert got.mode_switches == ref.mode_switches
     assert got.mode_switches  # the run passes the gate: the switching is exercised
     np.testing.assert_array_equal(got.saturated, ref.saturated)
-    np.testing.assert_allclose(got.convoy, ref.convoy, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got.mode, ref.mode)
     for name, series in ref.series.items():
         np.testing.assert_allclose(got.series[name], series, rtol=0, atol=1e-9, err_msg=name)
     # The fuzzy controllers and the VAC really acted in this run.

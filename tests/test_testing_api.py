@@ -86,7 +86,7 @@ def test_overrides(tmp_path):
     res = run_scenario(path, plant="kinematic", duration=1.0,
                        control__followers__k_vac=0.0, overrides={"seed": 3})
     assert res.record.steps == 100 and res.scenario.seed == 3
-    assert res.scenario.control.followers.k_vac == 0.0
+    assert dict(res.scenario.control.config.followers)["k_vac"] == 0.0
     assert res.metrics["robots"]["follower1"]["max_vac_correction_rad_s"] == 0.0
     with pytest.raises(ScenarioError, match=r"control\.followers\.kvac"):
         run_scenario(path, control__followers__kvac=0.0)

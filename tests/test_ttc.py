@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from formation_mj.control.cosic2013.params import FollowerGains, LeaderGains
 from formation_mj.control.cosic2013.ttc import dead_zone, integrate_error, scheduled_kp, ttc
-from formation_mj.scenario.params import FollowerGains, LeaderGains
 from formation_mj.world.geometry import wrap_angle as wrap
 
 G = LeaderGains()

@@ -59,7 +59,7 @@ def nearest_obstacles_into(pose: np.ndarray, footprint: np.ndarray, tables: Grid
     ``tables`` is :attr:`ObstacleIndex.tables` (every obstacle); no obstacle
     gives (inf, 0, -1).
     """
-    cx, cy = tables[0], tables[1]
+    cx, cy = tables.x, tables.y
     for i in range(pose.shape[0]):
         g, j = nearest_by_gap(tables, pose[i, 0], pose[i, 1])
         index[i] = j

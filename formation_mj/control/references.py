@@ -18,6 +18,8 @@ control period.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -90,6 +92,67 @@ def _slots(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, n: int, heading0_x: f
             s, xy, phi, n, heading0_x, heading0_y, s_now, p[i], q[i])
 
 
+class PathState(NamedTuple):
+    """The arrays of a :class:`LeaderPath`, as the compiled steps take them.
+
+    Attributes
+    ----------
+    s : (capacity,) arc length of each sample [m], strictly increasing.
+    xy : (capacity, 2) sample positions [m].
+    phi : (capacity,) unwrapped headings [rad].
+    count : (1,) samples stored.
+    heading0 : (2,) unit vector of the initial heading (the backward extension).
+    min_step : smallest displacement stored as a new sample [m].
+    """
+
+    s: np.ndarray
+    xy: np.ndarray
+    phi: np.ndarray
+    count: np.ndarray
+    heading0: np.ndarray
+    min_step: float
+
+
+@njit(cache=True)
+def path_append_state(path: PathState, x: float, y: float, heading: float) -> None:
+    """:func:`path_append` on a :class:`PathState`."""
+    path_append(path.s, path.xy, path.phi, path.count, x, y, heading, path.min_step)
+
+
+@njit(cache=True)
+def slot_pose_state(path: PathState, s_now: float, p: float,
+                    q: float) -> tuple[float, float, float]:
+    """:func:`slot_pose_one` (eq. 2) on a :class:`PathState`."""
+    return slot_pose_one(path.s, path.xy, path.phi, path.count[0], path.heading0[0],
+                         path.heading0[1], s_now, p, q)
+
+
+@njit(cache=True)
+def formation_slots(start: np.ndarray, leader: np.ndarray, p: np.ndarray, q: np.ndarray,
+                    min_step: float, out_x: np.ndarray, out_y: np.ndarray) -> None:
+    """The formation-shape slots (p, q) of eq. (2) at every step of a recorded run.
+
+    The leader's path is rebuilt from its start pose ``start`` (3,) and its
+    recorded poses ``leader`` (steps, 3) x, y [m], φ [rad], appended one step
+    at a time as a controller builds it; row k of ``out_x``, ``out_y``
+    (steps, followers + 1) [m] is written with each follower's slot after
+    step k's pose (column 0: the leader's own position).
+    """
+    steps = leader.shape[0]
+    cap = steps + 2
+    s, xy, phi = np.empty(cap), np.empty((cap, 2)), np.empty(cap)
+    s[0], xy[0, 0], xy[0, 1], phi[0] = 0.0, start[0], start[1], start[2]
+    count = np.ones(1, np.int64)
+    h0x, h0y = np.cos(start[2]), np.sin(start[2])
+    for k in range(steps):
+        path_append(s, xy, phi, count, leader[k, 0], leader[k, 1], leader[k, 2], min_step)
+        s_now = s[count[0] - 1]
+        out_x[k, 0], out_y[k, 0] = leader[k, 0], leader[k, 1]
+        for i in range(p.size):
+            x, y, _ = slot_pose_one(s, xy, phi, count[0], h0x, h0y, s_now, p[i], q[i])
+            out_x[k, i + 1], out_y[k, i + 1] = x, y
+
+
 class LeaderPath:
     """The realised leader path, stored against arc length.
 
@@ -116,6 +179,11 @@ class LeaderPath:
         self.count = np.ones(1, dtype=np.int64)
         self.min_step = float(min_step)
         self.heading0 = np.array([np.cos(start[2]), np.sin(start[2])])
+
+    @property
+    def state(self) -> PathState:
+        """The live arrays, for the compiled steps."""
+        return PathState(self.s, self.xy, self.phi, self.count, self.heading0, self.min_step)
 
     @property
     def length(self) -> float:

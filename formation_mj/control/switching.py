@@ -28,6 +28,7 @@ within ``margin`` of an obstacle.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -61,29 +62,72 @@ def _blocked(points: np.ndarray, clearance: np.ndarray, index: ObstacleIndex) ->
     return flat.reshape(shape)
 
 
-#: ``FormationSwitch.state`` slots: blend λ, target mode (0 formation, 1 convoy),
-#: the leader's arc length at the previous step [m].
-LAM, MODE, S_PREV = 0, 1, 2
+class SwitchTables(NamedTuple):
+    """What :func:`switch_update` reads and updates, named (:attr:`FormationSwitch.tables`).
+
+    Attributes
+    ----------
+    p_form, q_form : (nf,) the formation shape [m].
+    p_convoy : (nf,) the convoy's p [m] (q = 0).
+    clear : (nf,) footprint + margin: a slot this close to an obstacle collides [m].
+    reach : (nf,) max(p_form, p_convoy) [m].
+    slot_reach : max |q| + clear [m]: no slot can be blocked while the leader
+        is farther than this from every obstacle surface.
+    obstacles : the obstacles' grid index.
+    plan_s, plan_next : the planned path's arc lengths and, for each, the next
+        arc length at which a formation slot is blocked [m].
+    ramp, lookahead, hold : see :class:`formation_mj.scenario.params.SwitchingConfig` [m].
+    enabled : switch at all.
+    last_blocked : (nf,) leader arc length at each slot's last collision [m] (updated).
+    state : (3,) [λ, target mode (0 formation, 1 convoy), previous arc length [m]]
+        (updated).
+    """
+
+    p_form: np.ndarray
+    q_form: np.ndarray
+    p_convoy: np.ndarray
+    clear: np.ndarray
+    reach: np.ndarray
+    slot_reach: float
+    obstacles: GridTables
+    plan_s: np.ndarray
+    plan_next: np.ndarray
+    ramp: float
+    lookahead: float
+    hold: float
+    enabled: bool
+    last_blocked: np.ndarray
+    state: np.ndarray
+
+
+#: The slots of :attr:`SwitchTables.state`.
+_LAM, _MODE, _S_PREV = 0, 1, 2
+
+
+@njit(cache=True)
+def blend(sw: SwitchTables) -> float:
+    """The blend λ ∈ [0, 1] between the formation (0) and the convoy (1) shape."""
+    return sw.state[_LAM]
 
 
 @njit(cache=True)
 def switch_update(leader_x: float, leader_y: float, leader_phi: float, s: float,
-                  sigma_ref: float, leader_clearance: float, p_form: np.ndarray,
-                  q_form: np.ndarray, p_convoy: np.ndarray, clear: np.ndarray,
-                  reach: np.ndarray, slot_reach: float, tables: GridTables,
-                  plan_s: np.ndarray, plan_next: np.ndarray, ramp: float, lookahead: float,
-                  hold: float, enabled: bool, last_blocked: np.ndarray, state: np.ndarray,
+                  sigma_ref: float, leader_clearance: float, sw: SwitchTables,
                   p_out: np.ndarray, q_out: np.ndarray) -> bool:
-    """One step of :meth:`FormationSwitch.update` on its arrays; True if the mode switched.
+    """One step of :meth:`FormationSwitch.update`; True if the target mode switched.
 
-    ``last_blocked`` (nf,) and ``state`` (:data:`LAM`, :data:`MODE`,
-    :data:`S_PREV`) are updated in place; the slots (p, q) [m] are written to
+    The leader's pose (x, y [m], φ [rad]) and driven arc length s [m], the
+    virtual leader's planned arc length ``sigma_ref`` [m]; ``sw.last_blocked``
+    and ``sw.state`` are updated in place; the slots (p, q) [m] are written to
     ``p_out``, ``q_out``. ``leader_clearance`` = -inf always checks the slots.
     """
+    p_form, q_form, p_convoy, clear = sw.p_form, sw.q_form, sw.p_convoy, sw.clear
+    reach, tables, plan_s, plan_next = sw.reach, sw.obstacles, sw.plan_s, sw.plan_next
+    last_blocked, state = sw.last_blocked, sw.state
     switched = False
     nf = p_form.size
-    if enabled:
-        if leader_clearance <= slot_reach:
+    if sw.enabled:
+        if leader_clearance <= sw.slot_reach:
             n_x, n_y = np.sin(leader_phi), -np.cos(leader_phi)
             for i in range(nf):
                 gap, _ = nearest_by_gap(tables, leader_x + q_form[i] * n_x,
@@ -94,26 +138,26 @@ def switch_update(leader_x: float, leader_y: float, leader_phi: float, s: float,
         ahead = False
         if m > 0:
             j = min(np.searchsorted(plan_s, sigma_ref, side="left"), m - 1)
-            ahead = plan_next[j] <= sigma_ref + lookahead
+            ahead = plan_next[j] <= sigma_ref + sw.lookahead
         behind = False
         for i in range(nf):
             if last_blocked[i] >= s - p_form[i]:
                 behind = True
-        if state[MODE] == 0.0 and (ahead or behind):
-            state[MODE], switched = 1.0, True
-        elif state[MODE] == 1.0 and not ahead:
+        if state[_MODE] == 0.0 and (ahead or behind):
+            state[_MODE], switched = 1.0, True
+        elif state[_MODE] == 1.0 and not ahead:
             clear_all = True
             for i in range(nf):
-                if not last_blocked[i] < s - reach[i] - hold:
+                if not last_blocked[i] < s - reach[i] - sw.hold:
                     clear_all = False
             if clear_all:
-                state[MODE], switched = 0.0, True
-        step = max(s - state[S_PREV], 0.0) / ramp
-        target = state[MODE]
-        lam = state[LAM]
-        state[LAM] = min(lam + step, target) if target > lam else max(lam - step, target)
-    state[S_PREV] = s
-    lam = state[LAM]
+                state[_MODE], switched = 0.0, True
+        step = max(s - state[_S_PREV], 0.0) / sw.ramp
+        target = state[_MODE]
+        lam = state[_LAM]
+        state[_LAM] = min(lam + step, target) if target > lam else max(lam - step, target)
+    state[_S_PREV] = s
+    lam = state[_LAM]
     for i in range(nf):
         p_out[i] = (1.0 - lam) * p_form[i] + lam * p_convoy[i]
         q_out[i] = (1.0 - lam) * q_form[i]
@@ -203,23 +247,23 @@ class FormationSwitch:
         switched = switch_update(
             float(leader_xy[0]), float(leader_xy[1]), float(leader_phi), float(s),
             float(sigma_ref), -np.inf if leader_clearance is None else float(leader_clearance),
-            self.p_form, self.q_form, self.p_convoy, self.clear, self.reach, self.slot_reach,
-            self.index.tables, self.plan_s, self.plan_next, self.ramp, self.lookahead,
-            self.hold, self.enabled, self.last_blocked, self.state, p, q)
+            self.tables, p, q)
         return SwitchState(p, q, self.lam, self.mode, switched)
 
-    def kernel_args(self) -> tuple:
-        """The arguments of :func:`switch_update` from ``p_form`` to ``state`` (live arrays)."""
-        return (self.p_form, self.q_form, self.p_convoy, self.clear, self.reach,
-                self.slot_reach, self.index.tables, self.plan_s, self.plan_next, self.ramp,
-                self.lookahead, self.hold, self.enabled, self.last_blocked, self.state)
+    @property
+    def tables(self) -> SwitchTables:
+        """The live arrays and settings :func:`switch_update` works on."""
+        return SwitchTables(self.p_form, self.q_form, self.p_convoy, self.clear, self.reach,
+                            self.slot_reach, self.index.tables, self.plan_s, self.plan_next,
+                            self.ramp, self.lookahead, self.hold, self.enabled,
+                            self.last_blocked, self.state)
 
     @property
     def lam(self) -> float:
         """Blend λ ∈ [0, 1], 0 = formation, 1 = convoy."""
-        return float(self.state[LAM])
+        return float(self.state[_LAM])
 
     @property
     def mode(self) -> str:
         """The target shape, "formation" or "convoy"."""
-        return "convoy" if self.state[MODE] else "formation"
+        return "convoy" if self.state[_MODE] else "formation"

@@ -3,10 +3,12 @@
 Definitions (all per robot unless said otherwise):
 
 - ``rms_tracking_error_m`` / ``max_tracking_error_m``: |e_z| (eq. 3) against
-  the reference the robot was given at that step (mode-aware for followers).
+  the reference the controller gave the robot at that step (mode-aware for
+  followers), over the steps where it gave one (None if never).
 - ``rms_formation_error_m`` (followers): distance to the *formation-shape*
-  slot (p_i, q_i) of eq. (2), over the steps where the formation is fully
-  held (switching blend λ = 0); the convoy is excluded by design.
+  slot (p_i, q_i) of eq. (2) on the leader's realised path, over the steps
+  where the controller reports the formation shape held (its mode 0); a
+  convoy is excluded by design.
 - ``min_obstacle_clearance_m``: smallest footprint-to-obstacle gap d_TO over
   the run (negative = penetration, footprint = bumper radius).
 - ``saturation_fraction``: fraction of control steps on which a wheel
@@ -17,9 +19,9 @@ Definitions (all per robot unless said otherwise):
 - ``closest_obstacle`` / ``closest_robot``: where that smallest gap happened,
   ``{"name", "t_s", "clearance_m"}`` / ``{"name", "t_s", "gap_m"}`` (None
   without obstacles / other robots).
-- ``max_vac_correction_rad_s`` (followers): largest weighted correction of
-  the vehicle avoiding controller, max |k3 · K_ΔVAC · Δω'_VAC| over the run
-  [rad/s of wheel speed]: how hard the VAC had to act.
+- the controller's own per-robot metrics, reduced from its declared
+  signals (:class:`formation_mj.control.interface.RobotMetric`), e.g.
+  ``max_vac_correction_rad_s`` of ``cosic2013``.
 - ``contacts`` (run): the plant's contact events (:func:`formation_mj.world.contacts.merge_events`):
   MuJoCo contacts classified at every physics step on the MuJoCo plant,
   geometric footprint overlaps after every control step on the kinematic
@@ -30,15 +32,18 @@ Definitions (all per robot unless said otherwise):
   ``"geometric": true``. On the kinematic plant they equal ``contacts``.
 - ``reached_goal`` / ``goal_time_s``: the first control step at which the
   leader is within ``goal_tolerance`` of the goal and every follower within
-  2·``goal_tolerance`` of its current slot.
+  2·``goal_tolerance`` of its current reference (of its formation-shape slot
+  where the controller gives none).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 
+from formation_mj.scenario.registry import declarations, label
 from formation_mj.simulation.loop import Prepared, Record, contact_events
 from formation_mj.world.contacts import ContactSamples, merge_events
 from formation_mj.world.geometry import ObstacleIndex
@@ -60,6 +65,17 @@ def _event_json(ev: dict[str, Any]) -> dict[str, Any]:
         else:
             out[k] = v
     return out
+
+
+def config_json(config: Any) -> Any:
+    """A controller's config as plain data: its ``as_dict()``, a dataclass's fields, or None."""
+    if config is None:
+        return None
+    if callable(getattr(config, "as_dict", None)):
+        return config.as_dict()
+    if dataclasses.is_dataclass(config) and not isinstance(config, type):
+        return dataclasses.asdict(config)
+    return repr(config)
 
 
 def _noise_json(prep: Prepared) -> dict[str, Any]:
@@ -241,7 +257,9 @@ def goal_time(prep: Prepared, rec: Record) -> float | None:
     tol = sc.path.goal_tolerance
     s = rec.series
     lead = np.hypot(s["x"][:, 0] - sc.path.goal[0], s["y"][:, 0] - sc.path.goal[1]) <= tol
-    fol = np.all(s["tracking_error"][:, 1:] <= 2.0 * tol, axis=1)
+    slot = np.hypot(s["x"] - s["formation_x"], s["y"] - s["formation_y"])
+    err = np.where(np.isnan(s["tracking_error"]), slot, s["tracking_error"])
+    fol = np.all(err[:, 1:] <= 2.0 * tol, axis=1)
     ok = np.flatnonzero(lead & fol & (rec.t >= prep.trajectory.duration - 1e-9))
     return float(rec.t[ok[0]]) if len(ok) else None
 
@@ -252,17 +270,18 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
     g = prep.geometry
     r = rec.trimmed()
     s = r.series
-    held = r.convoy <= 0.0
+    held = r.mode == 0
     closest_obst, closest_robot, robot_gap = _closest(prep, r)
-    vac = np.abs(s["k3"] * s["dw_vac"])
+    own = [(m, m.value(s[m.signal])) for m in declarations(prep.controller)[2]]
     robots: dict[str, Any] = {}
     for i, name in enumerate(g.robot_names):
         err = s["tracking_error"][:, i]
+        err = err[~np.isnan(err)]
         dx = np.diff(s["x"][:, i])
         dy = np.diff(s["y"][:, i])
         entry: dict[str, Any] = {
-            "rms_tracking_error_m": _f(np.sqrt(np.mean(err**2))) if r.steps else None,
-            "max_tracking_error_m": _f(err.max()) if r.steps else None,
+            "rms_tracking_error_m": _f(np.sqrt(np.mean(err**2))) if len(err) else None,
+            "max_tracking_error_m": _f(err.max()) if len(err) else None,
             "min_obstacle_clearance_m": _f(s["d_to"][:, i].min()) if r.steps else None,
             "saturation_fraction": _f(r.saturated[:, i].mean()) if r.steps else None,
             "path_length_m": _f(np.hypot(dx, dy).sum()),
@@ -270,8 +289,10 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
             "closest_obstacle": closest_obst[i],
             "closest_robot": closest_robot[i],
         }
+        for m, values in own:
+            if i > 0 or not m.followers_only:
+                entry[m.name] = _f(values[i]) if r.steps else None
         if i > 0:
-            entry["max_vac_correction_rad_s"] = _f(vac[:, i].max()) if r.steps else None
             fe = np.hypot(s["x"][:, i] - s["formation_x"][:, i],
                           s["y"][:, i] - s["formation_y"][:, i])[held]
             entry["rms_formation_error_m"] = _f(np.sqrt(np.mean(fe**2))) if len(fe) else None
@@ -282,7 +303,10 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
         "source": sc.source,
         "plant": sc.plant,
         "seed": sc.seed,
-        "preset": sc.control.preset,
+        "controller": sc.control.controller,
+        "controller_label": label(sc.control.controller, prep.controller, sc.control.config),
+        "controller_config": config_json(sc.control.config),
+        "modes": list(r.modes),
         "completed": r.failure is None,
         "failure": r.failure,
         "reached_goal": gt is not None,

@@ -38,6 +38,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from formation_mj.scenario import registry
 from formation_mj.scenario.validation import Invalid, fraction, nonneg, number, positive, type_name
 
 DEFAULT_PLANTS: tuple[str, ...] = ("mujoco", "kinematic")
@@ -67,6 +68,9 @@ class KeySpec:
     followers_only : the leader has no such value (formation error, VAC).
     check : value checker (value, key path) -> cleaned value.
     meaning : one line for messages and docs.
+    metric : for a key a controller declares: the per-robot ``metrics.json``
+        key it limits; None for the testbed's own keys.
+    controller : the controller that declares it (None: the testbed's own).
     """
 
     name: str
@@ -76,6 +80,8 @@ class KeySpec:
     followers_only: bool
     check: Callable[[Any, str], float | int]
     meaning: str
+    metric: str | None = None
+    controller: str | None = None
 
 
 def _count(v: Any, key: str) -> int:
@@ -107,13 +113,30 @@ _SPECS: tuple[KeySpec, ...] = (
             "RMS distance to the formation-shape slot while the formation is held"),
     KeySpec("max_saturation_fraction", "max", "fraction", True, False, fraction,
             "fraction of control steps with a saturated wheel command"),
-    KeySpec("min_vac_correction_rad_s", "min", "rad/s", True, True, nonneg,
-            "the VAC's largest weighted wheel-speed correction, |k3 dw_VAC|"),
 )
 
+
 def key_specs() -> dict[str, KeySpec]:
-    """The expectation keys by name, in documentation order."""
+    """The testbed's own expectation keys by name, in documentation order."""
     return {s.name: s for s in _SPECS}
+
+
+def controller_specs() -> dict[str, KeySpec]:
+    """The expectation keys registered controllers declare (their ``metrics``), by name.
+
+    Each limits a per-robot metric of ``metrics.json``; a run of another
+    controller has no such value and reports the row as not applicable.
+    """
+    out: dict[str, KeySpec] = {}
+    for key, (ctrl, m) in registry.expectation_metrics().items():
+        check = nonneg if m.expect_kind == "min" or m.unit in ("m", "rad/s", "s") else number
+        if m.unit == "fraction":
+            check = fraction
+        elif m.unit == "count":
+            check = _count
+        out[key] = KeySpec(key, m.expect_kind, m.unit, True, m.followers_only, check,
+                           f"{m.meaning} (controller {ctrl})", m.name, ctrl)
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -142,12 +165,14 @@ class Limit:
     robot : the robot of an override, or None for a run-wide key or the
         default of the per-robot key.
     robots : robots the limit applies to (empty for run-wide keys).
+    spec : the key's definition.
     """
 
     key: str
     value: float | int
     robot: str | None
     robots: tuple[str, ...]
+    spec: KeySpec
 
     @property
     def label(self) -> str:
@@ -165,12 +190,14 @@ class Expectations:
     base : ``[expect]`` without the plant tables.
     by_plant : ``[expect.<plant>]`` layers.
     robot_names : robots of the scenario, leader first.
+    specs : every key it may use: the testbed's, then those of controllers it uses.
     """
 
     plants: tuple[str, ...]
     base: Layer
     by_plant: tuple[tuple[str, Layer], ...] = ()
     robot_names: tuple[str, ...] = ("leader",)
+    specs: tuple[KeySpec, ...] = _SPECS
 
     def limits(self, plant: str) -> list[Limit]:
         """Resolved limits on ``plant``, run-wide keys first, then per robot.
@@ -187,19 +214,19 @@ class Expectations:
                 robot_tables.setdefault(name, {}).update(dict(vals))
         followers = self.robot_names[1:]
         out: list[Limit] = []
-        for spec in _SPECS:
+        for spec in self.specs:
             applies = followers if spec.followers_only else self.robot_names
             if not spec.per_robot:
                 if spec.name in top:
-                    out.append(Limit(spec.name, top[spec.name], None, ()))
+                    out.append(Limit(spec.name, top[spec.name], None, (), spec))
                 continue
             if spec.name in top:
                 shared = tuple(r for r in applies if spec.name not in robot_tables.get(r, {}))
                 if shared:
-                    out.append(Limit(spec.name, top[spec.name], None, shared))
+                    out.append(Limit(spec.name, top[spec.name], None, shared, spec))
             for r in applies:
                 if spec.name in robot_tables.get(r, {}):
-                    out.append(Limit(spec.name, robot_tables[r][spec.name], r, (r,)))
+                    out.append(Limit(spec.name, robot_tables[r][spec.name], r, (r,), spec))
         return out
 
 
@@ -213,6 +240,9 @@ def parse_expect(raw: Any, robot_names: Sequence[str],
     robot_names : robots of the scenario, leader first.
     plants : the plant names a plant table may use.
     key : key path of the table, for messages.
+
+    Keys that a registered controller declares (its ``metrics``) are
+    accepted besides the testbed's own.
 
     Raises
     ------
@@ -241,30 +271,58 @@ def parse_expect(raw: Any, robot_names: Sequence[str],
         if len(set(v)) != len(v):
             raise ExpectationError(f"{key}.plants", f"duplicate plant in {v!r}")
         chosen = tuple(v)
-    base = _layer({k: v for k, v in raw.items() if k != "plants"}, key, robots, plants)
-    by_plant = tuple((p, _layer(raw[p], f"{key}.{p}", robots, ()))
+    specs = _Specs()
+    base = _layer({k: v for k, v in raw.items() if k != "plants"}, key, robots, plants, specs)
+    by_plant = tuple((p, _layer(raw[p], f"{key}.{p}", robots, (), specs))
                      for p in plants if p in raw)
-    return Expectations(chosen, base, by_plant, robots)
+    return Expectations(chosen, base, by_plant, robots, specs.used())
 
 
-def _layer(raw: Any, key: str, robots: tuple[str, ...], plants: Sequence[str]) -> Layer:
+class _Specs:
+    """The keys of one parse: the testbed's, and controllers' when a key needs them."""
+
+    def __init__(self) -> None:
+        self._own = key_specs()
+        self._controllers: dict[str, KeySpec] | None = None
+        self._used: dict[str, KeySpec] = {}
+
+    def get(self, k: str) -> KeySpec | None:
+        if k in self._own:
+            return self._own[k]
+        if self._controllers is None:  # loads every registered controller, only now
+            self._controllers = controller_specs()
+        spec = self._controllers.get(k)
+        if spec is not None:
+            self._used[k] = spec
+        return spec
+
+    def names(self, per_robot: bool = False) -> list[str]:
+        own = [s.name for s in _SPECS if s.per_robot or not per_robot]
+        return own + sorted(self._controllers or {})
+
+    def used(self) -> tuple[KeySpec, ...]:
+        return (*_SPECS, *self._used.values())
+
+
+def _layer(raw: Any, key: str, robots: tuple[str, ...], plants: Sequence[str],
+           specs: _Specs) -> Layer:
     if not isinstance(raw, dict):
         raise ExpectationError(key, f"expected a table, got {type_name(raw)}")
-    specs = key_specs()
     values: list[tuple[str, float | int]] = []
     tables: list[tuple[str, Values]] = []
     for k, v in raw.items():
         path = f"{key}.{k}"
-        if k in specs:
-            values.append((k, specs[k].check(v, path)))
+        spec = specs.get(k) if k not in robots and k not in plants and k != "plants" else None
+        if spec is not None:
+            values.append((k, spec.check(v, path)))
         elif k in robots:
-            tables.append((k, _robot_table(v, path, k, k == robots[0])))
+            tables.append((k, _robot_table(v, path, k, k == robots[0], specs)))
         elif k in plants:
             continue  # parsed by the caller
         elif k == "plants":
             raise ExpectationError(path, "plants may only be set in [expect] itself")
         else:
-            known = ", ".join(specs)
+            known = ", ".join(specs.names())
             extra = f"; robots: {', '.join(robots)}"
             if plants:
                 extra += f"; plants: {', '.join(plants)}"
@@ -272,17 +330,16 @@ def _layer(raw: Any, key: str, robots: tuple[str, ...], plants: Sequence[str]) -
     return Layer(tuple(values), tuple(tables))
 
 
-def _robot_table(raw: Any, key: str, robot: str, is_leader: bool) -> Values:
+def _robot_table(raw: Any, key: str, robot: str, is_leader: bool, specs: _Specs) -> Values:
     if not isinstance(raw, dict):
         raise ExpectationError(key, f"expected a table of limits for robot {robot!r}, "
                                f"got {type_name(raw)} {raw!r}")
-    specs = key_specs()
     out: list[tuple[str, float | int]] = []
     for k, v in raw.items():
         path = f"{key}.{k}"
         spec = specs.get(k)
         if spec is None:
-            known = ", ".join(s.name for s in _SPECS if s.per_robot)
+            known = ", ".join(specs.names(per_robot=True))
             raise ExpectationError(path, f"unknown key (known keys here: {known})")
         if not spec.per_robot:
             raise ExpectationError(path, "is run-wide, not per robot; set it in [expect] "

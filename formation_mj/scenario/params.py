@@ -1,134 +1,43 @@
-"""The paper's parameter values, in one place.
+"""The scenario's settings and their defaults, in one place.
 
-Every default of the testbed lives here, as frozen dataclasses built fresh
-for each scenario (no shared mutable default). Names follow the paper's
-notation (Ćosić et al. 2013, eqs. 3-11) so a scenario's
-``[control.followers] k_oac = 21`` reads like the paper's
-``K_ΔOAC = 21``.
-
-Two gain presets are defined, selected by ``[control] preset``:
-
-``"paper"``
-    Eqs. (10)-(11) verbatim: a_v = 66.68, a_phi = 9.33. a_v is four times the
-    kinematic value 1/r = 16.67 rad/m and a_phi 3.7 times b/r = 2.5, so the
-    unsaturated heading loop of eq. (5) has a per-period gain of
-    (r/b)·a_phi = 3.73 > 2: it is only held by wheel saturation (bang-bang).
-``"smooth"``
-    The documented well-behaved alternative: a_v = 1/r (eq. (4) inverts
-    eq. (1) exactly for the speed) and a_phi = 0.2·b/r = 0.5, so the heading
-    error of eq. (5) closes by 20 % per control period (a time constant of
-    about 45 ms at Ts = 0.01 s, which the wheels can follow without sitting
-    on their limits). Everything else as the paper.
-
-See README "Gain presets" for what each does on both plants, measured.
+Every default of a scenario's tables lives here, as frozen dataclasses built
+fresh for each scenario (no shared mutable default): the clock, the path,
+the physics, the switching, the noise and the robots' wheel limits. The
+gains of the paper's controllers belong to that controller:
+:mod:`formation_mj.control.cosic2013.params`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
-#: Names of the selectable gain presets.
-PRESETS: tuple[str, ...] = ("paper", "smooth")
-
-
-@dataclass(frozen=True)
-class LeaderGains:
-    """Leader controller parameters, eq. (10).
-
-    Attributes
-    ----------
-    kp : TTC proportional gain Kp [1/s].
-    ti : TTC integral time constant Ti [s].
-    k : dead-zone shrink gain k [s/m]: d = min(d0, d0 / (k |v*|)).
-    d0 : dead-zone size at rest d0 [m].
-    a_v : weight of |v_z| in the wheel command, eq. (4) [rad/m].
-    a_phi : weight of Δφ_z in the wheel command, eq. (4) [rad/rad] (wheel rad/s per rad/s).
-    k_oac : OAC output gain K_ΔOAC [rad/s], eq. (6).
-    k1_min : minimum TTC weight K1_min, eq. (9).
-    k2_max : maximum OAC weight K2_max, eq. (9).
-    d_ko : OAC activation distance d_kO [m], eq. (9).
-    wheel_speed_max : wheel limit ω_max^L [rad/s] (written into the actuator ctrlrange).
-    """
-
-    kp: float = 5.0
-    ti: float = 0.5
-    k: float = 10.0
-    d0: float = 0.05
-    a_v: float = 66.68
-    a_phi: float = 9.33
-    k_oac: float = 7.5
-    k1_min: float = 0.5
-    k2_max: float = 0.7
-    d_ko: float = 0.6
-    wheel_speed_max: float = 15.0
-
-
-@dataclass(frozen=True)
-class FollowerGains:
-    """Followers' controller parameters, eq. (11).
-
-    The paper prints only Kp's schedule, the OAC/VAC gains and the CC
-    weights for the followers; **choice**: the other TTC gains (Ti, k, d0,
-    a_v, a_phi) are the leader's.
-
-    Attributes
-    ----------
-    kp_min, kp_max : scheduled Kp range [1/s]; Kp = kp_max at d_min <= d_c1,
-        kp_min at d_min >= d_c2, linear between (eq. 11).
-    d_c1, d_c2 : Kp schedule distances [m].
-    ti, k, d0, a_v, a_phi : as :class:`LeaderGains`.
-    k_oac : OAC output gain [rad/s].
-    k_vac : VAC output gain K_ΔVAC [rad/s], eq. (7).
-    k1_min, k2_max, k3_max : CC weights, eq. (9).
-    d_ko, d_kv : OAC / VAC activation distances [m].
-    wheel_speed_max : wheel limit ω_max^F [rad/s].
-    """
-
-    kp_min: float = 2.0
-    kp_max: float = 8.0
-    d_c1: float = 0.225
-    d_c2: float = 0.6
-    ti: float = 0.5
-    k: float = 10.0
-    d0: float = 0.05
-    a_v: float = 66.68
-    a_phi: float = 9.33
-    k_oac: float = 21.0
-    k_vac: float = 27.0
-    k1_min: float = 0.5
-    k2_max: float = 0.8
-    k3_max: float = 0.8
-    d_ko: float = 0.4
-    d_kv: float = 0.6
-    wheel_speed_max: float = 27.0
-
-
-#: Preset overrides applied on top of the paper's values (before user keys).
-#: r = 0.06 m and b = 0.15 m are the paper's; the compiled model has the same.
-_SMOOTH = {"a_v": 1.0 / 0.06, "a_phi": 0.2 * 0.15 / 0.06}
-PRESET_OVERRIDES: dict[str, dict[str, float]] = {"paper": {}, "smooth": _SMOOTH}
+#: The paper's wheel speed limits (Section 5): leader ω_max^L, followers ω_max^F [rad/s],
+#: the defaults of ``[leader] wheel_speed_max`` and ``[[followers]] wheel_speed_max``.
+LEADER_WHEEL_SPEED_MAX = 15.0
+FOLLOWER_WHEEL_SPEED_MAX = 27.0
 
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """``[control]``: the controller clock and saturation policy.
+    """``[control]``: the controller, its clock and its settings.
 
     Attributes
     ----------
-    control_period : controller period Ts [s]; also the Ts of eq. (5). Must be
-        a whole multiple of the physics timestep.
-    saturation : ``"clip"`` each wheel to ±ω_max (what a motor driver does) or
-        ``"scale"`` both wheels by one factor (keeps the curvature).
-    preset : gain preset the leader/follower defaults start from.
-    leader, followers : gains.
+    controller : the registered controller's name (default ``"cosic2013"``).
+    control_period : controller period T_s [s]; a whole multiple of the
+        physics timestep.
+    config : the selected controller's validated ``[control.<controller>]``
+        table (what its ``parse_config`` returned).
+    tables : every controller table the scenario gives, validated by its
+        controller, as (name, config) pairs (the selected one among them if
+        given): a scenario may carry settings for several controllers.
     """
 
+    controller: str = "cosic2013"
     control_period: float = 0.01
-    saturation: str = "clip"
-    preset: str = "paper"
-    leader: LeaderGains = field(default_factory=LeaderGains)
-    followers: FollowerGains = field(default_factory=FollowerGains)
+    config: Any = None
+    tables: tuple[tuple[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)

@@ -21,17 +21,18 @@ from __future__ import annotations
 
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from formation_mj.scenario import registry
 from formation_mj.scenario.expect import Expectations, parse_expect
 from formation_mj.scenario.params import (
-    PRESET_OVERRIDES,
-    PRESETS,
+    FOLLOWER_WHEEL_SPEED_MAX,
+    LEADER_WHEEL_SPEED_MAX,
     ControlConfig,
-    FollowerGains,
-    LeaderGains,
     NoiseConfig,
     PathConfig,
     PhysicsConfig,
@@ -43,7 +44,6 @@ from formation_mj.scenario.validation import (
     Invalid,
     boolean,
     choice,
-    fraction,
     integer,
     name,
     nonneg,
@@ -82,12 +82,15 @@ class FollowerSpec:
     start : initial pose (x [m], y [m], phi [rad]).
     p : arc length behind the leader along its driven path [m], eq. (2).
     q : normal offset, + = right of the leader [m], eq. (2).
+    wheel_speed_max : its wheel speed limit ω_max^F [rad/s] (written into the
+        model's actuator ctrlrange).
     """
 
     name: str
     start: tuple[float, float, float]
     p: float
     q: float
+    wheel_speed_max: float = FOLLOWER_WHEEL_SPEED_MAX
 
 
 @dataclass(frozen=True)
@@ -119,8 +122,10 @@ class Scenario:
     seed : random seed (reserved for noise; recorded in metrics).
     plant : ``"mujoco"`` or ``"kinematic"``.
     leader_start : (x [m], y [m], phi [rad]).
+    leader_wheel_speed_max : the leader's wheel speed limit ω_max^L [rad/s].
     followers, obstacles : entries in file order.
-    path, control, physics, switching : configuration sections.
+    path, control, physics, switching : configuration sections (``control``
+        names the controller and holds its validated settings).
     noise : the optional ``[noise]`` table (:class:`formation_mj.scenario.params.NoiseConfig`).
     expect : the optional ``[expect]`` table (:mod:`formation_mj.tools.expectations`),
         None when the scenario has none.
@@ -141,10 +146,17 @@ class Scenario:
     switching: SwitchingConfig
     expect: Expectations | None = None
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    leader_wheel_speed_max: float = LEADER_WHEEL_SPEED_MAX
 
     @property
     def robot_names(self) -> tuple[str, ...]:
         return ("leader", *(f.name for f in self.followers))
+
+    @property
+    def wheel_speed_max(self) -> np.ndarray:
+        """(robots,) wheel speed limits [rad/s], leader first."""
+        return np.array([self.leader_wheel_speed_max,
+                         *(f.wheel_speed_max for f in self.followers)], dtype=float)
 
     @property
     def n_substeps(self) -> int:
@@ -179,24 +191,6 @@ def _value_or_range(lower: float) -> Checker:
     return check
 
 
-# Gains are all numbers; some must be strictly positive.
-_GAIN_POSITIVE = {"ti", "k", "d0", "a_v", "a_phi", "d_ko", "d_kv", "wheel_speed_max",
-                  "d_c2", "kp", "kp_max"}
-_GAIN_FRACTION = {"k1_min", "k2_max", "k3_max"}
-
-
-def _gain_schema(cls: type) -> dict[str, Checker]:
-    out: dict[str, Checker] = {}
-    for f in fields(cls):
-        if f.name in _GAIN_POSITIVE:
-            out[f.name] = positive
-        elif f.name in _GAIN_FRACTION:
-            out[f.name] = fraction
-        else:
-            out[f.name] = nonneg
-    return out
-
-
 _TOP = {
     "name": name, "duration": positive, "description": string, "seed": integer,
     "plant": choice(PLANTS), "path": lambda v, k: v, "leader": lambda v, k: v,
@@ -209,13 +203,9 @@ _PATH = {
     "accel": positive, "clearance": nonneg, "corner_radius": positive,
     "goal_tolerance": positive,
 }
-_LEADER = {"start": pose}
-_FOLLOWER = {"name": name, "start": pose, "p": nonneg, "q": number}
+_LEADER = {"start": pose, "wheel_speed_max": positive}
+_FOLLOWER = {"name": name, "start": pose, "p": nonneg, "q": number, "wheel_speed_max": positive}
 _OBSTACLE = {"center": vec2, "radius": positive}
-_CONTROL = {
-    "control_period": positive, "saturation": choice(("clip", "scale")),
-    "preset": choice(PRESETS), "leader": lambda v, k: v, "followers": lambda v, k: v,
-}
 _PHYSICS = {"timestep": positive}
 _SWITCHING = {
     "enabled": boolean, "convoy_spacing": positive, "ramp_distance": positive,
@@ -247,6 +237,75 @@ def _noise(raw: Any, robot_names: Sequence[str]) -> NoiseConfig:
     return NoiseConfig(**table(flat, "noise", schema), robots=tuple(robots))
 
 
+def _control(raw: Any) -> tuple[ControlConfig, dict[str, float]]:
+    """``[control]``: the controller, its clock and every controller's own table.
+
+    ``[control.<name>]`` is validated by the registered controller ``<name>``
+    (:mod:`formation_mj.scenario.registry`), the selected one and any other
+    whose settings the scenario carries. The keys the default controller
+    declares as ``control_aliases`` (``preset``, ``saturation``, ``leader``,
+    ``followers``) may stand in ``[control]`` itself, its older spelling; a
+    key given both ways is an error. A ``wheel_speed_max`` in the older
+    ``[control.leader]`` / ``[control.followers]`` tables is the robots'
+    wheel limit (returned apart: ``{"leader": ..., "followers": ...}``).
+    """
+    if not isinstance(raw, dict):
+        raise Invalid("control", f"expected a table, got {type_name(raw)}")
+    raw = dict(raw)
+    chosen = name(raw.pop("controller", registry.DEFAULT), "control.controller")
+    period = positive(raw.pop("control_period", ControlConfig.control_period),
+                      "control.control_period")
+    default_cls = registry.load(registry.DEFAULT, "control.controller")
+    aliases = tuple(getattr(default_cls, "control_aliases", ()))
+    legacy = {k: raw.pop(k) for k in aliases if k in raw}
+    wheel_limits: dict[str, float] = {}
+    for role in ("leader", "followers"):
+        sub = legacy.get(role)
+        if isinstance(sub, dict) and "wheel_speed_max" in sub:
+            sub = dict(sub)
+            wheel_limits[role] = positive(sub.pop("wheel_speed_max"),
+                                          f"control.{role}.wheel_speed_max")
+            legacy[role] = sub
+    known = registry.names()
+    for k, v in raw.items():
+        if k not in known:
+            raise Invalid(f"control.{k}", f"unknown key (known keys here: controller, "
+                          f"control_period, {', '.join(aliases)}; controller tables: "
+                          f"{', '.join(known)})")
+        if not isinstance(v, dict):
+            raise Invalid(f"control.{k}", f"expected the table of controller {k!r}, got "
+                          f"{type_name(v)} {v!r}")
+    tables: dict[str, Any] = {}
+    for ctrl_name, tab in raw.items():
+        key = f"control.{ctrl_name}"
+        cls = registry.load(ctrl_name, key) if ctrl_name != registry.DEFAULT else default_cls
+        if ctrl_name == registry.DEFAULT and legacy:
+            both = sorted(set(legacy) & set(tab))
+            if both:
+                raise Invalid(f"control.{both[0]}", f"also given as {key}.{both[0]}; "
+                              f"set it in one place")
+            tables[ctrl_name] = _parse_merged(cls, tab, legacy, key)
+        else:
+            tables[ctrl_name] = registry.parse_config(cls, tab, key)
+    if registry.DEFAULT not in tables and legacy:
+        tables[registry.DEFAULT] = registry.parse_config(default_cls, legacy, "control")
+    cls = registry.load(chosen, "control.controller")
+    config = (tables[chosen] if chosen in tables
+              else registry.parse_config(cls, {}, f"control.{chosen}"))
+    return ControlConfig(chosen, period, config, tuple(tables.items())), wheel_limits
+
+
+def _parse_merged(cls: type, table_: dict[str, Any], legacy: dict[str, Any], key: str) -> Any:
+    """A controller table with some keys given in their older place (``control.<key>``)."""
+    try:
+        return registry.parse_config(cls, {**table_, **legacy}, key)
+    except Invalid as bad:
+        head = bad.key[len(key) + 1:].split(".")[0] if bad.key.startswith(key + ".") else ""
+        if head in legacy:
+            raise Invalid("control." + bad.key[len(key) + 1:], bad.problem) from None
+        raise
+
+
 def _array_of_tables(raw: Any, key: str) -> list[dict[str, Any]]:
     if not isinstance(raw, list) or not all(isinstance(x, dict) for x in raw):
         raise Invalid(key, f"expected an array of tables ([[{key}]]), got {type_name(raw)}")
@@ -262,7 +321,7 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
     for i, fr in enumerate(_array_of_tables(top.get("followers", []), "followers")):
         f = table(fr, f"followers[{i + 1}]", _FOLLOWER, required=("start", "p", "q"))
         followers.append(FollowerSpec(f.get("name", f"follower{i + 1}"), f["start"],
-                                      f["p"], f["q"]))
+                                      f["p"], f["q"], f.get("wheel_speed_max")))
     obstacles: list[ObstacleSpec] = []
     for i, orr in enumerate(_array_of_tables(top.get("obstacles", []), "obstacles")):
         o = table(orr, f"obstacles[{i + 1}]", _OBSTACLE, required=("center", "radius"))
@@ -277,25 +336,22 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
             raise Invalid(key, f"duplicate robot name {f.name!r} (also {seen[f.name]})")
         seen[f.name] = key
 
-    control_raw = table(top.get("control", {}), "control", _CONTROL)
-    preset = control_raw.get("preset", "paper")
-    over = PRESET_OVERRIDES[preset]
-    lg = table(control_raw.get("leader", {}), "control.leader", _gain_schema(LeaderGains))
-    fg = table(control_raw.get("followers", {}), "control.followers",
-                _gain_schema(FollowerGains))
-    leader_gains = LeaderGains(**{**over, **lg})
-    follower_gains = FollowerGains(**{**over, **fg})
-    if follower_gains.d_c2 <= follower_gains.d_c1:
-        raise Invalid("control.followers.d_c2",
-                   f"must be > d_c1 = {follower_gains.d_c1}, got {follower_gains.d_c2}")
-    if follower_gains.kp_min > follower_gains.kp_max:
-        raise Invalid("control.followers.kp_min",
-                   f"must be <= kp_max = {follower_gains.kp_max}, got {follower_gains.kp_min}")
-    control = ControlConfig(
-        control_period=control_raw.get("control_period", ControlConfig.control_period),
-        saturation=control_raw.get("saturation", ControlConfig.saturation),
-        preset=preset, leader=leader_gains, followers=follower_gains,
-    )
+    control, wheel_limits = _control(top.get("control", {}))
+    leader_wmax = leader.get("wheel_speed_max")
+    if "leader" in wheel_limits:
+        if leader_wmax is not None:
+            raise Invalid("control.leader.wheel_speed_max",
+                          "also set as leader.wheel_speed_max; set it there only")
+        leader_wmax = wheel_limits["leader"]
+    if "followers" in wheel_limits:
+        for i, f in enumerate(followers):
+            if f.wheel_speed_max is not None:
+                raise Invalid("control.followers.wheel_speed_max",
+                              f"also set as followers[{i + 1}].wheel_speed_max; set it per "
+                              f"follower only")
+    followers = [replace(f, wheel_speed_max=f.wheel_speed_max if f.wheel_speed_max is not None
+                         else wheel_limits.get("followers", FOLLOWER_WHEEL_SPEED_MAX))
+                 for f in followers]
     physics = PhysicsConfig(**table(top.get("physics", {}), "physics", _PHYSICS))
     ratio = control.control_period / physics.timestep
     if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
@@ -321,6 +377,8 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
         leader_start=leader["start"], followers=tuple(followers),
         obstacles=tuple(obstacles), path=path, control=control, physics=physics,
         switching=switching, expect=expect, noise=noise,
+        leader_wheel_speed_max=(LEADER_WHEEL_SPEED_MAX if leader_wmax is None
+                                else leader_wmax),
     )
 
 
@@ -336,10 +394,13 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], source: s
     """Set dotted keys (``control.leader.kp``) in the raw TOML tree, in place.
 
     A numeric component indexes an array of tables 1-based
-    (``followers.2.p``), matching the key paths in error messages.
+    (``followers.2.p``), matching the key paths in error messages. A key of
+    the default controller given under its other name (``control.preset``
+    for ``control.cosic2013.preset`` or the reverse) goes where the
+    scenario already has it, so the value is replaced, not set twice.
     """
     for dotted, value in overrides.items():
-        parts = dotted.split(".")
+        parts = _where_given(raw, dotted.split("."))
         node: Any = raw
         for depth, part in enumerate(parts[:-1]):
             where = ".".join(parts[: depth + 1])
@@ -357,6 +418,21 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], source: s
         if not isinstance(node, dict):
             raise ScenarioError(source, dotted, "parent is not a table")
         node[last] = value
+
+
+def _where_given(raw: dict[str, Any], parts: list[str]) -> list[str]:
+    """``parts`` of an override, moved to the other name of an aliased key the tree uses."""
+    control = raw.get("control")
+    if parts[0] != "control" or len(parts) < 2 or not isinstance(control, dict):
+        return parts
+    aliases = getattr(registry.load(registry.DEFAULT), "control_aliases", ())
+    own = control.get(registry.DEFAULT)
+    if parts[1] in aliases and isinstance(own, dict) and parts[1] in own:
+        return ["control", registry.DEFAULT, *parts[1:]]
+    if (parts[1] == registry.DEFAULT and len(parts) > 2 and parts[2] in aliases
+            and parts[2] in control):
+        return ["control", *parts[2:]]
+    return parts
 
 
 def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",

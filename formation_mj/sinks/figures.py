@@ -6,7 +6,8 @@
   and heading) every :data:`SNAPSHOT_PERIOD` seconds, start, goal, mode
   switches and contacts.
 * ``states.png`` (Fig. 5): x, y and phi of every robot against its reference,
-  and the tracking error |e_z|, over time; convoy spans shaded.
+  and the tracking error |e_z|, over time; spans out of the formation mode
+  (a convoy, the ramp into it) shaded.
 * ``controls.png`` (Fig. 6): one panel per robot with the commanded (after
   saturation) and actual left and right wheel speeds and the ±limit.
 
@@ -30,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from formation_mj.sinks import FileSink
 from formation_mj.sinks.shapes import robot_color
 
 #: Figure file → (width, height) in pixels.
@@ -39,6 +41,8 @@ SIZES_PX: Mapping[str, tuple[int, int]] = MappingProxyType({
     "controls.png": (1200, 950),
 })
 DPI = 100
+#: Legend of the shaded spans (mode other than the formation).
+_SHADE_LABEL = "not in formation (convoy / ramp)"
 #: Time between robot snapshots in ``trajectory.png`` [s].
 SNAPSHOT_PERIOD = 5.0
 #: Per-robot columns the figures use (timeseries.parquet names).
@@ -58,7 +62,8 @@ class FigureData:
     robot_names : leader first.
     t : (steps,) control-step times [s].
     series : column (:data:`COLUMNS`) → (steps, robots) array [m, rad, rad/s].
-    convoy : (steps,) 1 where the fleet is (ramping into) a convoy, else 0.
+    shaded : (steps,) True where the controller is not in its formation mode
+        (mode 0), e.g. in or ramping into a convoy.
     metrics : the ``metrics.json`` dictionary (obstacles, footprint, wheel
         limits, goal, contacts, mode switches, completed/failure).
     """
@@ -68,7 +73,7 @@ class FigureData:
     robot_names: tuple[str, ...]
     t: np.ndarray
     series: dict[str, np.ndarray]
-    convoy: np.ndarray
+    shaded: np.ndarray
     metrics: dict[str, Any]
 
 
@@ -77,8 +82,7 @@ def figure_data_from_run(robot_names: tuple[str, ...], rec: Any,
     """FigureData of a finished run (a :class:`~formation_mj.simulation.Record`)."""
     r = rec.trimmed()
     return FigureData(metrics["scenario"], metrics["plant"], tuple(robot_names), r.t,
-                      {c: r.series[c] for c in COLUMNS}, (r.convoy > 0.0).astype(float),
-                      metrics)
+                      {c: r.series[c] for c in COLUMNS}, r.mode != 0, metrics)
 
 
 def figure_data_from_dir(folder: Path) -> FigureData:
@@ -128,8 +132,10 @@ def figure_data_from_dir(folder: Path) -> FigureData:
     t = table["t"].to_numpy()[masks[0]]
     series = {c: np.stack([table[c].to_numpy()[m] for m in masks], axis=1) for c in COLUMNS}
     mode = np.asarray(table["mode"].to_numpy(zero_copy_only=False)).astype(str)[masks[0]]
-    return FigureData(metrics["scenario"], metrics["plant"], names, t, series,
-                      (mode != "formation").astype(float), metrics)
+    first = str(mode[0]) if len(mode) else ""
+    held = metrics.get("modes", [first])[0] if metrics.get("modes") else first
+    return FigureData(metrics["scenario"], metrics["plant"], names, t, series, mode != held,
+                      metrics)
 
 
 def _rgb(i: int) -> tuple[float, float, float]:
@@ -141,19 +147,19 @@ def _title(d: FigureData, what: str) -> str:
     m = d.metrics
     status = "" if m.get("completed", True) else f" — STOPPED at {d.t[-1] if len(d.t) else 0:.2f} s"
     return (f"{what}: scenario '{d.scenario}' on the {d.plant} plant "
-            f"({m.get('preset', '?')} gains, seed {m.get('seed', '?')}){status}")
+            f"({m.get('controller_label', '?')}, seed {m.get('seed', '?')}){status}")
 
 
 def _shade_convoy(ax: Any, d: FigureData, label: bool) -> None:
-    """Shade the spans where the fleet is in (or ramping into) the convoy."""
-    c = d.convoy > 0.0
+    """Shade the spans where the fleet is out of the formation mode (a convoy, a ramp)."""
+    c = d.shaded
     if not c.any():
         return
     edges = np.flatnonzero(np.diff(np.concatenate([[0], c.astype(int), [0]])))
     h = float(d.t[1] - d.t[0]) if len(d.t) > 1 else 0.0
     for j, (a, b) in enumerate(zip(edges[::2], edges[1::2], strict=True)):
         ax.axvspan(d.t[a], d.t[b - 1] + h, color="0.88", zorder=0,
-                   label="convoy / ramp" if label and j == 0 else None)
+                   label=_SHADE_LABEL if label and j == 0 else None)
 
 
 def draw_obstacles(ax: Any, metrics: dict[str, Any], border: str = "--",
@@ -276,10 +282,10 @@ def draw_states(d: FigureData) -> Any:
     handles = [Line2D([], [], color=_rgb(i), label=n) for i, n in enumerate(d.robot_names)]
     handles += [Line2D([], [], color="0.3", label="realised"),
                 Line2D([], [], color="0.3", linestyle="--", label="reference")]
-    if (d.convoy > 0).any():
+    if d.shaded.any():
         from matplotlib.patches import Patch
 
-        handles.append(Patch(color="0.88", label="convoy / ramp"))
+        handles.append(Patch(color="0.88", label=_SHADE_LABEL))
     fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.955),
                ncol=len(handles), fontsize=9, frameon=False)
     fig.suptitle(_title(d, "States (cf. Fig. 5)"), y=0.99)
@@ -323,9 +329,9 @@ def draw_controls(d: FigureData) -> Any:
     handles, labels = handles[:4], labels[:4]
     handles.append(Line2D([], [], color="black", linestyle="--"))
     labels.append("wheel speed limit")
-    if (d.convoy > 0).any():
+    if d.shaded.any():
         handles.append(Patch(color="0.88"))
-        labels.append("convoy / ramp")
+        labels.append(_SHADE_LABEL)
     fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.955),
                ncol=len(handles), fontsize=9, frameon=False)
     fig.suptitle(_title(d, "Wheel speeds after saturation and actual (cf. Fig. 6)"), y=0.99)
@@ -355,3 +361,13 @@ def write_figures(folder: Path, d: FigureData) -> list[Path]:
         os.replace(tmp, path)
         out.append(path)
     return out
+
+
+class FigureSink(FileSink):
+    """``trajectory.png``, ``states.png``, ``controls.png``."""
+
+    name = "figures"
+
+    def write(self, rec: Any, metrics: dict[str, Any]) -> None:
+        write_figures(self.folder, figure_data_from_run(self.prep.geometry.robot_names, rec,
+                                                        metrics))

@@ -1,6 +1,6 @@
 """``run.mcap``: the run streamed in Foxglove's protobuf schemas while it happens.
 
-:class:`McapSink` is a :class:`~formation_mj.simulation.StepObserver`. Every
+:class:`McapLog` streams a run (``McapSink`` is its sink). Every
 topic gets one message per control step, with ``log_time = publish_time =``
 the simulated time of the step [ns] and the sequence number = the step index.
 Every ``chunk_period`` of simulated time (1 s by default) the sink serializes
@@ -30,8 +30,9 @@ protobuf schemas:
     joints ``left_wheel``, ``right_wheel`` (actual) and ``left_wheel_cmd``,
     ``right_wheel_cmd`` (commanded, after saturation): ``velocity`` [rad/s].
 ``/robots/<name>/controller`` (foxglove.JointStates)
-    the controller signals of :data:`CONTROLLER_SIGNALS`, one "joint" each,
-    the value in ``position``.
+    one "joint" per signal of :func:`controller_channels`, the value in
+    ``position``: the tracking error, the controller's declared signals, the
+    gaps d_TO and d_TV, saturated (0/1) and the mode index.
 
 A metadata record ``formation-mj`` holds the scenario name, plant, seed,
 control period, robots, wheel limits, footprint radius and obstacles.
@@ -43,22 +44,44 @@ from __future__ import annotations
 
 import itertools
 import json
-import struct
-import zlib
 from pathlib import Path
-from typing import IO, Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
+from formation_mj.scenario.registry import declarations
 from formation_mj.simulation import Prepared, Record
+from formation_mj.sinks import FileSink
+from formation_mj.sinks.mcap_writer import (
+    _F64,
+    _MAX_LAYOUTS,
+    _MESSAGE_HEAD,
+    _OP_MESSAGE,
+    _STEP_HEAD,
+    _Alt,
+    _depends,
+    _encode,
+    _McapWriter,
+    _positions,
+    _StepLayout,
+    _string,
+    _Sub,
+    _Var,
+    _varint_columns,
+    _varint_lengths,
+)
 from formation_mj.sinks.shapes import recording_id, robot_color, scene_shapes
 
-#: The ``/robots/<name>/controller`` "joints" (value in ``position``) and their units.
-CONTROLLER_SIGNALS: tuple[tuple[str, str], ...] = (
-    ("tracking_error", "m"), ("k1", "1"), ("k2", "1"), ("k3", "1"), ("kp", "1/s"),
-    ("dw_oac", "rad/s"), ("dw_vac", "rad/s"), ("d_to", "m"), ("d_tv", "m"),
-    ("saturated", "0/1"), ("convoy", "λ 0..1"),
-)
+
+def controller_channels(signals: Any) -> tuple[tuple[str, str], ...]:
+    """The ``/robots/<name>/controller`` "joints" (value in ``position``) and their units.
+
+    ``signals`` are the controller's declared signals
+    (:class:`formation_mj.control.interface.Signal`).
+    """
+    return (("tracking_error", "m"), *((sig.name, sig.unit) for sig in signals),
+            ("d_to", "m"), ("d_tv", "m"), ("saturated", "0/1"), ("mode", "index"))
+
 _WHEEL_JOINTS: tuple[tuple[str, str], ...] = (
     ("left_wheel", "wheel_left"), ("right_wheel", "wheel_right"),
     ("left_wheel_cmd", "cmd_left"), ("right_wheel_cmd", "cmd_right"),
@@ -68,8 +91,6 @@ _PLAN_SPACING = 0.5
 _PATH_Z = 0.01
 _PROFILE = ""
 _LIBRARY = "formation-mj"
-#: The mode label above the leader, by index: λ = 0, between, λ = 1.
-_MODES: tuple[str, ...] = ("formation", "ramp", "convoy")
 
 
 def topics(robot_names: tuple[str, ...]) -> dict[str, str]:
@@ -172,340 +193,20 @@ def _mode_scene(leader: str, mode: str) -> bytes:
     return up.SerializeToString()
 
 
-# Protobuf wire format: only what the streamed messages need.
+def value_blocks(channels: tuple[tuple[str, str], ...]) -> tuple[str, ...]:
+    """Columns of the per-step values every message's doubles are taken from.
 
-
-def _varint(value: int) -> bytes:
-    """Base-128 varint of an integer (negative: its 64-bit two's complement)."""
-    value &= (1 << 64) - 1
-    out = bytearray()
-    while value > 0x7F:
-        out.append(value & 0x7F | 0x80)
-        value >>= 7
-    out.append(value)
-    return bytes(out)
-
-
-def _key(field: int, wire_type: int) -> bytes:
-    return _varint(field << 3 | wire_type)
-
-
-def _string(field: int, value: str) -> bytes:
-    """An encoded string field."""
-    data = value.encode()
-    return _key(field, 2) + _varint(len(data)) + data
-
-
-def _varint_lengths(values: np.ndarray) -> np.ndarray:
-    """Encoded length of each non-negative integer, 0 for 0 (the field is not written)."""
-    smallest = np.array([1 << (7 * k) for k in range(10)], dtype=np.uint64)  # of length k + 1
-    return np.searchsorted(smallest, values.astype(np.uint64), side="right")
-
-
-def _varint_columns(values: np.ndarray, width: int) -> np.ndarray:
-    """(rows, width) varint bytes of integers whose encoded length is ``width``."""
-    shifts = np.arange(width, dtype=np.uint64) * np.uint64(7)
-    out = ((values.astype(np.uint64)[:, None] >> shifts) & np.uint64(0x7F)).astype(np.uint8)
-    out[:, :-1] |= 0x80
-    return out
-
-
-class _F64(NamedTuple):
-    """A double field holding column ``col`` of the step's values.
-
-    ``implicit``: proto3 implicit presence, not written when the value is +0.0
-    (all bits zero), as protobuf does; otherwise (an ``optional`` field that
-    was set) always written.
+    Each is ``n_robots`` wide: pose, quaternion z/w of phi, the reference, the
+    wheels, the controller channels, the previous point of each path segment
+    and the formation slot.
     """
-
-    field: int
-    col: int
-    implicit: bool = True
-
-
-class _Sub(NamedTuple):
-    """An embedded message field (written also when empty: it was set)."""
-
-    field: int
-    parts: tuple[Any, ...]
+    return ("x", "y", "qz", "qw", "ref_x", "ref_y", "ref_qz", "ref_qw",
+            *(col for _, col in _WHEEL_JOINTS), *(name for name, _ in channels),
+            "prev_x", "prev_y", "prev_ref_x", "prev_ref_y", "formation_x", "formation_y")
 
 
-class _Var(NamedTuple):
-    """A length-delimited field whose content changes every step and is the same
-    in every message of the step: ``"ts"`` (a Timestamp's fields) or ``"id"``
-    (the path segments' entity id)."""
-
-    field: int
-    key: str
-
-
-class _Alt(NamedTuple):
-    """One of several constant encodings, chosen per step (the mode label)."""
-
-    options: tuple[bytes, ...]
-
-
-# A message template is a tuple of parts in field-number order (the order
-# protobuf serializes them in): bytes (encoded fields that never change),
-# _F64, _Sub, _Var and _Alt.
-
-
-def _encode(parts: tuple[Any, ...], present: np.ndarray, var_len: dict[str, int],
-            alt: int) -> tuple[bytearray, list[tuple[int, int]], list[tuple[int, str]]]:
-    """Encode a template for one pattern of absent fields, with zeros in the holes.
-
-    Returns the bytes, (offset, column) of every double and (offset, key) of
-    every :class:`_Var` content.
-    """
-    out = bytearray()
-    f64: list[tuple[int, int]] = []
-    var: list[tuple[int, str]] = []
-    for p in parts:
-        if isinstance(p, bytes):
-            out += p
-        elif isinstance(p, _F64):
-            if p.implicit and not present[p.col]:
-                continue
-            out += _key(p.field, 1)
-            f64.append((len(out), p.col))
-            out += bytes(8)
-        elif isinstance(p, _Sub):
-            body, body_f64, body_var = _encode(p.parts, present, var_len, alt)
-            out += _key(p.field, 2) + _varint(len(body))
-            base = len(out)
-            f64 += [(base + o, c) for o, c in body_f64]
-            var += [(base + o, k) for o, k in body_var]
-            out += body
-        elif isinstance(p, _Var):
-            out += _key(p.field, 2) + _varint(var_len[p.key])
-            var.append((len(out), p.key))
-            out += bytes(var_len[p.key])
-        else:
-            out += p.options[alt]
-    return out, f64, var
-
-
-#: Columns of the per-step values every message's doubles are taken from
-#: (each ``n_robots`` wide): pose, quaternion z/w of phi, the reference, the
-#: wheels, the controller signals, the previous point of each path segment
-#: and the formation slot.
-_BLOCKS: tuple[str, ...] = (
-    "x", "y", "qz", "qw", "ref_x", "ref_y", "ref_qz", "ref_qw",
-    *(col for _, col in _WHEEL_JOINTS), *(name for name, _ in CONTROLLER_SIGNALS),
-    "prev_x", "prev_y", "prev_ref_x", "prev_ref_y", "formation_x", "formation_y",
-)
-#: MCAP opcodes (mcap.opcode.Opcode) of the records written in bulk.
-_OP_MESSAGE, _OP_MESSAGE_INDEX = 0x05, 0x07
-#: Message record header: opcode, record length, channel, then the
-#: per-step sequence, log time and publish time (20 bytes from offset 11).
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
-_STEP_HEAD = np.dtype([("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8")])
-#: Message index record header: opcode, record length, channel, entries' length.
-_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
-#: At most this many step layouts are kept per sink (one per pattern of
-#: absent fields, field lengths and mode; the paper run has about 20).
-_MAX_LAYOUTS = 256
-
-
-def _positions(spans: list[tuple[int, int]]) -> np.ndarray:
-    """Byte positions of the (start, length) spans, in order."""
-    if not spans:
-        return np.zeros(0, dtype=np.intp)
-    start, length = np.array(spans, dtype=np.intp).T
-    before = np.cumsum(length) - length  # positions of earlier spans
-    return np.repeat(start - before, length) + np.arange(int(length.sum()), dtype=np.intp)
-
-
-class _StepLayout(NamedTuple):
-    """The message records of one step for one key (see :meth:`McapSink._write`).
-
-    Attributes
-    ----------
-    template : (size,) uint8, the records with zeros in the holes.
-    f64_pos : byte positions of the doubles, 8 per double.
-    f64_col : (doubles,) their value columns (:data:`_BLOCKS`).
-    head_pos : byte positions of (sequence, log time, publish time), 20 per record.
-    ts_pos : byte positions of the timestamp contents, one after the other.
-    id_pos : byte positions of the path segments' entity id.
-    record_offset : (messages,) offset of each record in the step.
-    """
-
-    template: np.ndarray
-    f64_pos: np.ndarray
-    f64_col: np.ndarray
-    head_pos: np.ndarray
-    ts_pos: np.ndarray
-    id_pos: np.ndarray
-    record_offset: np.ndarray
-
-
-class _McapWriter:
-    """The bytes ``mcap.writer.Writer(compression=ZSTD)`` writes when its chunks
-    are closed by ``flush()`` only, with every message of a chunk handed over
-    at once as encoded message records.
-
-    Records are written with :mod:`mcap.records`; schemas and channels go into
-    the first chunk (as the chunk builder does) and are repeated in the
-    summary, with statistics, chunk, attachment and metadata indexes, summary
-    offsets and the footer's summary CRC.
-    """
-
-    def __init__(self, stream: IO[bytes], profile: str, library: str) -> None:
-        import zstandard
-        from mcap.records import Header
-        from mcap.writer import MCAP0_MAGIC
-
-        self._stream = stream
-        # What zstandard.compress(data) uses, made once (the same frames).
-        self._compressor = zstandard.ZstdCompressor(level=3)
-        self._magic = MCAP0_MAGIC
-        stream.write(MCAP0_MAGIC)
-        stream.write(self._encoded(Header(profile, library)))
-        self._prefix = bytearray()  # schema and channel records: the next chunk's start
-        self._schemas: list[Any] = []
-        self._channels: list[Any] = []
-        self._chunk_indexes: list[Any] = []
-        self._metadata_indexes: list[Any] = []
-        self._counts: dict[int, int] = {}
-        self._message_count = 0
-        self._start_time = 0
-        self._end_time = 0
-
-    @staticmethod
-    def _encoded(record: Any) -> bytes:
-        from mcap.data_stream import RecordBuilder
-
-        builder = RecordBuilder()
-        record.write(builder)
-        return builder.end()
-
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        from mcap.records import Schema
-
-        schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
-        self._schemas.append(schema)
-        self._prefix += self._encoded(schema)
-        return schema.id
-
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
-        from mcap.records import Channel
-
-        channel = Channel(id=len(self._channels) + 1, topic=topic,
-                          message_encoding=message_encoding, metadata={},
-                          schema_id=schema_id)
-        self._channels.append(channel)
-        self._prefix += self._encoded(channel)
-        return channel.id
-
-    def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        from mcap.records import Metadata, MetadataIndex
-
-        offset = self._stream.tell()
-        record = self._encoded(Metadata(name=name, metadata=data))
-        self._stream.write(record)
-        self._metadata_indexes.append(MetadataIndex(offset=offset, length=len(record), name=name))
-
-    @property
-    def chunk_prefix(self) -> bytes:
-        """What the next chunk's data must start with (schemas and channels, once)."""
-        return bytes(self._prefix)
-
-    def write_chunk(self, data: Any, channels: list[int], log_time: np.ndarray,
-                    offsets: np.ndarray) -> None:
-        """Write one chunk, its message indexes, and flush the stream.
-
-        Parameters
-        ----------
-        data : bytes-like, the chunk's uncompressed records, :attr:`chunk_prefix` first.
-        channels : the channel of each message of a step, in record order
-            (every channel once per step).
-        log_time : (steps,) log time of the messages of each step [ns].
-        offsets : (steps, len(channels)) offset of each message record in ``data``.
-        """
-        from mcap.records import Chunk, ChunkIndex
-
-        start, end = int(log_time.min()), max(int(log_time.max()), 0)
-        compressed = self._compressor.compress(data)
-        chunk_start = self._stream.tell()
-        record = self._encoded(Chunk(
-            compression="zstd", data=compressed, message_start_time=start,
-            message_end_time=end, uncompressed_crc=zlib.crc32(data),
-            uncompressed_size=len(data)))
-        self._stream.write(record)
-        # One message index per channel, in the order of the channels' first
-        # message in the chunk: (log time, offset) of each of its messages.
-        index_start = chunk_start + len(record)
-        entries = np.empty((len(log_time), 2), dtype="<u8")
-        entries[:, 0] = log_time
-        parts: list[bytes] = []
-        index_offsets: dict[int, int] = {}
-        length = 0
-        for j, channel in enumerate(channels):
-            entries[:, 1] = offsets[:, j]
-            body = entries.tobytes()
-            index_offsets[channel] = index_start + length
-            parts += [_MESSAGE_INDEX_HEAD.pack(_OP_MESSAGE_INDEX, 6 + len(body), channel,
-                                               len(body)), body]
-            length += 15 + len(body)
-        self._stream.write(b"".join(parts))
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
-            chunk_length=len(record), message_index_offsets=index_offsets,
-            message_index_length=length, compression="zstd", compressed_size=len(compressed),
-            uncompressed_size=len(data)))
-        self._start_time = start if self._message_count == 0 else min(start, self._start_time)
-        self._end_time = max(end, self._end_time)
-        for channel in channels:
-            self._counts[channel] = self._counts.get(channel, 0) + len(log_time)
-        self._message_count += len(log_time) * len(channels)
-        self._prefix.clear()
-        self._stream.flush()
-
-    def finish(self) -> None:
-        """Write the data end, the summary and the footer."""
-        from mcap.data_stream import RecordBuilder
-        from mcap.opcode import Opcode
-        from mcap.records import DataEnd, Footer, Statistics, SummaryOffset
-
-        stream = self._stream
-        stream.write(self._encoded(DataEnd(0)))
-        summary_start = stream.tell()
-        summary = RecordBuilder()
-        offsets = []
-        statistics = Statistics(
-            attachment_count=0, channel_count=len(self._channels),
-            channel_message_counts=self._counts, chunk_count=len(self._chunk_indexes),
-            message_count=self._message_count, message_end_time=self._end_time,
-            message_start_time=self._start_time, metadata_count=len(self._metadata_indexes),
-            schema_count=len(self._schemas))
-        for opcode, records in ((Opcode.SCHEMA, self._schemas),
-                                (Opcode.CHANNEL, self._channels),
-                                (Opcode.STATISTICS, [statistics]),
-                                (Opcode.CHUNK_INDEX, self._chunk_indexes),
-                                (Opcode.ATTACHMENT_INDEX, []),
-                                (Opcode.METADATA_INDEX, self._metadata_indexes)):
-            group_start = summary.count
-            for record in records:
-                record.write(summary)
-            offsets.append(SummaryOffset(group_opcode=opcode,
-                                         group_start=summary_start + group_start,
-                                         group_length=summary.count - group_start))
-        summary_offset_start = summary_start + summary.count
-        for offset in offsets:
-            offset.write(summary)
-        data = summary.end()
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4,
-                                     summary_start if data else 0, summary_offset_start),
-                         zlib.crc32(data))
-        stream.write(data)
-        stream.write(self._encoded(Footer(summary_start=summary_start if data else 0,
-                                          summary_offset_start=summary_offset_start,
-                                          summary_crc=crc)))
-        stream.write(self._magic)
-
-
-class McapSink:
-    """Stream a run into an MCAP file; a :class:`~formation_mj.simulation.StepObserver`.
+class McapLog:
+    """Stream a run into an MCAP file; a :class:`~formation_mj.simulation.loop.StepObserver`.
 
     Every message is a template (its constant fields serialized by protobuf,
     holes for the numbers), laid out once per pattern of left-out zero
@@ -533,6 +234,9 @@ class McapSink:
         sc = prep.scenario
         g = prep.geometry
         self._names = g.robot_names
+        signals, modes, _ = declarations(prep.controller)
+        self.channels = controller_channels(signals)
+        self._blocks = value_blocks(self.channels)
         self._period_steps = max(1, round(chunk_period / sc.control.control_period))
         self._file = open(path, "wb")  # closed in close()
         self._closed = False
@@ -556,7 +260,8 @@ class McapSink:
                 {"name": n, "center": [float(c[0]), float(c[1])], "radius": float(r)}
                 for n, c, r in zip(g.obstacle_names, g.obstacle_centers, g.obstacle_radii,
                                    strict=True)]),
-            "controller_signals": json.dumps(dict(CONTROLLER_SIGNALS)),
+            "controller": sc.control.controller,
+            "controller_signals": json.dumps(dict(self.channels)),
         })
         ch_tf = channel("/tf", FrameTransforms)
         ch_scene = channel("/scene", SceneUpdate)
@@ -566,7 +271,7 @@ class McapSink:
                            channel(f"/robots/{name}/controller", JointStates))
                           for name in self._names]
         # The messages of a step in file order, as (channel, template).
-        tf, robots, scene = _templates(prep)
+        tf, robots, scene = _templates(prep, self._blocks, self.channels, modes)
         self._messages: list[tuple[int, tuple[Any, ...]]] = [(ch_tf, tf)]
         for chans, parts in zip(robot_channels, robots, strict=True):
             self._messages += list(zip(chans, parts, strict=True))
@@ -586,7 +291,7 @@ class McapSink:
             self._write(self._done, k + 1, rec)
 
     def _values(self, a: int, b: int, rec: Record) -> np.ndarray:
-        """(b - a, len(_BLOCKS) * n) values of steps ``a`` to ``b - 1``, block by block."""
+        """(b - a, len(blocks) * n) values of steps ``a`` to ``b - 1``, block by block."""
         s = rec.series
         n = len(self._names)
         pa = a - 1 if a > 0 else 0  # previous point of step a's path segment (the start for 0)
@@ -599,12 +304,12 @@ class McapSink:
             "qz": np.sin(phi), "qw": np.cos(phi), "ref_qz": np.sin(ref_phi),
             "ref_qw": np.cos(ref_phi),
             "saturated": rec.saturated[a:b].astype(float),
-            "convoy": np.repeat(rec.convoy[a:b, None], n, axis=1),
+            "mode": np.repeat(rec.mode[a:b, None].astype(float), n, axis=1),
             "prev_x": prev("x"), "prev_y": prev("y"),
             "prev_ref_x": prev("ref_x"), "prev_ref_y": prev("ref_y"),
         }
         return np.concatenate([block[name] if name in block else s[name][a:b]
-                               for name in _BLOCKS], axis=1, dtype=np.float64)
+                               for name in self._blocks], axis=1, dtype=np.float64)
 
     def _layout(self, key: np.ndarray) -> _StepLayout:
         raw = key.tobytes()
@@ -619,7 +324,7 @@ class McapSink:
     def _compile(self, key: np.ndarray) -> _StepLayout:
         """The step layout for one key (see :meth:`_write`)."""
         m = len(self._implicit)
-        present = np.ones(len(_BLOCKS) * len(self._names), dtype=bool)
+        present = np.ones(len(self._blocks) * len(self._names), dtype=bool)
         present[self._implicit] = key[:m].astype(bool)
         sec_len, nsec_len, id_len, mode = (int(v) for v in key[m:])
         var_len = {"ts": (1 + sec_len if sec_len else 0) + (1 + nsec_len if nsec_len else 0),
@@ -668,8 +373,7 @@ class McapSink:
         sec, nsec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         sec_len, nsec_len = _varint_lengths(sec), _varint_lengths(nsec)
         ids = [b"paths/%d" % k for k in range(a, b)]
-        lam = rec.convoy[a:b]
-        mode = np.where(lam <= 0.0, 0, np.where(lam >= 1.0, 2, 1))
+        mode = rec.mode[a:b]
         values = self._values(a, b, rec)
         present = values.view(np.uint64)[:, self._implicit] != 0
         keys = np.column_stack([present, sec_len, nsec_len, [len(i) for i in ids],
@@ -729,39 +433,15 @@ class McapSink:
             self._file.close()
 
 
-def _depends(parts: tuple[Any, ...]) -> tuple[np.ndarray, tuple[str, ...], bool]:
-    """What a template's encoding depends on besides the values in its holes.
-
-    Returns the columns of its implicit-presence doubles, the keys of its
-    :class:`_Var` fields and whether it has an :class:`_Alt`.
-    """
-    cols: list[int] = []
-    keys: set[str] = set()
-    alt = False
-
-    def walk(ps: tuple[Any, ...]) -> None:
-        nonlocal alt
-        for p in ps:
-            if isinstance(p, _F64) and p.implicit:
-                cols.append(p.col)
-            elif isinstance(p, _Sub):
-                walk(p.parts)
-            elif isinstance(p, _Var):
-                keys.add(p.key)
-            elif isinstance(p, _Alt):
-                alt = True
-
-    walk(parts)
-    return np.array(sorted(set(cols)), dtype=np.intp), tuple(sorted(keys)), alt
-
-
-def _templates(prep: Prepared) -> tuple[tuple[Any, ...], list[tuple[tuple[Any, ...], ...]],
-                                        tuple[Any, ...]]:
+def _templates(prep: Prepared, blocks: tuple[str, ...], channels: tuple[tuple[str, str], ...],
+               modes: tuple[str, ...]) -> tuple[tuple[Any, ...],
+                                                list[tuple[tuple[Any, ...], ...]],
+                                                tuple[Any, ...]]:
     """Message templates: ``/tf``; per robot pose, reference, wheels, controller; ``/scene``.
 
     The same messages as the protobuf objects would give: the constant
     sub-messages are serialized by protobuf itself, the numbers are holes
-    (columns of :data:`_BLOCKS`).
+    (columns of ``blocks``, :func:`value_blocks`); the mode label is one of ``modes``.
     """
     from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
     from foxglove_schemas_protobuf.Point3_pb2 import Point3
@@ -773,7 +453,7 @@ def _templates(prep: Prepared) -> tuple[tuple[Any, ...], list[tuple[tuple[Any, .
     n = len(names)
 
     def col(block: str, i: int) -> int:
-        return _BLOCKS.index(block) * n + i
+        return blocks.index(block) * n + i
 
     def point(x: int, y: int) -> _Sub:  # LinePrimitive.points: a Point3 at the paths' height
         return _Sub(5, (_F64(1, x), _F64(2, y), Point3(z=_PATH_Z).SerializeToString()))
@@ -793,7 +473,7 @@ def _templates(prep: Prepared) -> tuple[tuple[Any, ...], list[tuple[tuple[Any, .
         wheels = tuple(_Sub(2, (_string(1, joint), _F64(3, col(c, i), implicit=False)))
                        for joint, c in _WHEEL_JOINTS)
         ctrl = tuple(_Sub(2, (_string(1, s), _F64(2, col(s, i), implicit=False)))
-                     for s, _ in CONTROLLER_SIGNALS)
+                     for s, _ in channels)
         robots.append(((ts, _string(2, "world"), pose(i, "")),
                        (ts, _string(2, "world"), pose(i, "ref_")),
                        (ts, *wheels), (ts, *ctrl)))
@@ -828,9 +508,29 @@ def _templates(prep: Prepared) -> tuple[tuple[Any, ...], list[tuple[tuple[Any, .
                 sph.SerializeToString())))
         dynamic.append(_Sub(2, (SceneEntity(frame_id="world", id="slots").SerializeToString(),
                                 *spheres)))
-    scene = (_static_scene(prep), _Alt(tuple(_mode_scene(names[0], m) for m in _MODES)),
+    scene = (_static_scene(prep), _Alt(tuple(_mode_scene(names[0], m) for m in modes)),
              *dynamic)
     return tf, robots, scene
+
+
+class McapSink(FileSink):
+    """``run.mcap``, streamed while the run happens (:class:`McapLog`)."""
+
+    name = "mcap"
+    streams = True
+
+    def open(self, folder: Path, prep: Prepared) -> None:
+        super().open(folder, prep)
+        self.log = McapLog(self.folder / "run.mcap", prep)
+
+    def on_step(self, k: int, rec: Record) -> None:
+        self.log.on_step(k, rec)
+
+    def close(self, rec: Record) -> None:
+        self.log.close(rec)
+
+    def write(self, rec: Record, metrics: dict[str, Any]) -> None:
+        return None  # written during the run; closed by close()
 
 
 def read_partial(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, bytes]]]]:

@@ -31,12 +31,16 @@ Entity paths (``<name>`` is ``leader``, ``follower1`` ...):
 ``plots/tracking_error/<name>``     Scalars per step: |e_z| [m]
 ``plots/wheels/<name>``             Scalars per step: commanded and actual left/right
                                     wheel speeds and ±limit [rad/s] (Fig. 6)
-``plots/cc/<name>``                 Scalars per step: K1, K2, K3 (eqs. 8-9)
-``plots/corrections/<name>``        Scalars per step: OAC and VAC K·Δω' [rad/s]
-``plots/kp/<name>``                 Scalars per step: Kp [1/s] (eq. 11)
-``plots/mode``                      Scalars per step: switching blend λ (0 formation,
-                                    1 convoy)
+``plots/controller/<g>/<name>``     Scalars per step: the controller's declared signals
+                                    of group ``<g>`` (one panel per group)
+``plots/mode``                      Scalars per step: the controller's mode index
+                                    (0 = formation shape held)
 ==================================  =====================================================
+
+The controller tab of the blueprint has one panel per signal group the
+controller declares (:class:`formation_mj.control.interface.Signal`); for
+``cosic2013`` these are the CC weights, the OAC/VAC corrections, the wheel
+terms of eq. (8), Kp and the switching blend.
 """
 
 from __future__ import annotations
@@ -48,10 +52,11 @@ from typing import Any
 
 import numpy as np
 
+from formation_mj.scenario.registry import declarations
 from formation_mj.simulation import Prepared, Record
+from formation_mj.sinks import FileSink
 from formation_mj.sinks.shapes import (
     SceneShapes,
-    mode_names,
     recording_id,
     robot_color,
     scene_shapes,
@@ -77,13 +82,30 @@ def _blueprint_ids(node: Any, key: str) -> None:
             _blueprint_ids(child, f"{key}/{i}")
 
 
-def blueprint(robot_names: Sequence[str], title: str) -> Any:
+def group_path(group: str) -> str:
+    """The entity path of a signal group's panel: ``plots/controller/<group as a slug>``."""
+    out = "".join(c if c.isalnum() else "_" for c in group.lower())
+    return "plots/controller/" + ("_".join(p for p in out.split("_") if p) or "signals")
+
+
+def signal_groups(signals: Sequence[Any]) -> dict[str, list[Any]]:
+    """Declared signals by group title (a signal without a group is its own group)."""
+    groups: dict[str, list[Any]] = {}
+    for sig in signals:
+        groups.setdefault(sig.group or sig.name, []).append(sig)
+    return groups
+
+
+def blueprint(robot_names: Sequence[str], title: str, signals: Sequence[Any] = (),
+              modes: Sequence[str] = ("formation",)) -> Any:
     """The default layout: 3-D world and events beside Figs. 5 and 6 and the controller.
 
     Parameters
     ----------
     robot_names : robot names, leader first.
     title : name of the 3-D view (scenario and plant).
+    signals : the controller's declared signals (one panel per group).
+    modes : the controller's mode labels.
 
     Returns
     -------
@@ -120,10 +142,11 @@ def blueprint(robot_names: Sequence[str], title: str) -> Any:
                          name="Fig. 5: states"),
             rrb.Vertical(*(series(f"plots/wheels/{n}", f"{n} wheel speeds [rad/s] (Fig. 6)")
                            for n in robot_names), name="Fig. 6: wheels"),
-            rrb.Vertical(series("plots/cc", "CC weights K1 K2 K3 (eqs. 8-9)"),
-                         series("plots/corrections", "OAC / VAC corrections [rad/s]"),
-                         series("plots/kp", "Kp [1/s] (eq. 11)"),
-                         series("plots/mode", "formation (0) / convoy (1) blend"),
+            rrb.Vertical(*(series(group_path(group),
+                                  f"{group} [{', '.join(dict.fromkeys(s.unit for s in sigs))}]")
+                           for group, sigs in signal_groups(signals).items()),
+                         series("plots/mode", "mode: " + ", ".join(
+                             f"{i} {m}" for i, m in enumerate(modes))),
                          name="controller"),
             active_tab=0,
         ),
@@ -257,7 +280,8 @@ def _log_scalars(rec: Any, time: Any, path: str, values: np.ndarray) -> None:
                          np.full(values.shape[0], k)))
 
 
-def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any]) -> None:
+def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any],
+                  signals: Sequence[Any]) -> None:
     import rerun as rr
 
     g = prep.geometry
@@ -282,10 +306,7 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any]) 
                                  [s["formation_x"][:, i], s["formation_y"][:, i],
                                   np.full(n, _PATH_Z)])))
     # The mode, as a label above the leader.
-    modes = mode_names(r.convoy)
-    labels = modes.tolist()
-    for k in np.flatnonzero(modes == "ramp"):  # few steps: format only those
-        labels[k] = f"ramp λ={r.convoy[k]:.2f}"
+    labels = r.mode_labels().tolist()
     rec.send_columns("world/mode", indexes=[time], columns=rr.Points3D.columns(
         positions=np.column_stack([s["x"][:, 0], s["y"][:, 0], np.full(n, 0.45)]),
         labels=labels))
@@ -331,19 +352,15 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any]) 
         _log_scalars(rec, time, f"plots/wheels/{name}", np.column_stack(
             [s["cmd_left"][:, i], s["cmd_right"][:, i], s["wheel_left"][:, i],
              s["wheel_right"][:, i], np.full(n, wmax[i]), np.full(n, -wmax[i])]))
-        _series_style(rec, f"plots/cc/{name}", [f"{name} K1", f"{name} K2", f"{name} K3"],
-                      [c, _rgb(i, 170), _rgb(i, 90)], [2.0, 1.5, 1.0])
-        _log_scalars(rec, time, f"plots/cc/{name}",
-                     np.column_stack([s["k1"][:, i], s["k2"][:, i], s["k3"][:, i]]))
-        _series_style(rec, f"plots/corrections/{name}",
-                      [f"{name} OAC [rad/s]", f"{name} VAC [rad/s]"], [c, _rgb(i, 110)],
-                      [1.5, 1.0])
-        _log_scalars(rec, time, f"plots/corrections/{name}",
-                     np.column_stack([s["dw_oac"][:, i], s["dw_vac"][:, i]]))
-        _series_style(rec, f"plots/kp/{name}", [f"{name} Kp [1/s]"], [c], [1.5])
-        _log_scalars(rec, time, f"plots/kp/{name}", s["kp"][:, i:i + 1])
-    _series_style(rec, "plots/mode", ["λ (0 formation, 1 convoy)"], [[0, 0, 0]], [1.5])
-    _log_scalars(rec, time, "plots/mode", r.convoy[:, None])
+        for group, sigs in signal_groups(signals).items():
+            path = f"{group_path(group)}/{name}"
+            alphas = np.linspace(255, 90, len(sigs)).round().astype(int).tolist()
+            _series_style(rec, path, [f"{name} {sig.name} [{sig.unit}]" for sig in sigs],
+                          [_rgb(i, a) for a in alphas],
+                          [max(2.0 - 0.5 * j, 1.0) for j in range(len(sigs))])
+            _log_scalars(rec, time, path, np.column_stack([s[sig.name][:, i] for sig in sigs]))
+    _series_style(rec, "plots/mode", ["mode index (0 = formation)"], [[0, 0, 0]], [1.5])
+    _log_scalars(rec, time, "plots/mode", r.mode[:, None].astype(np.float64))
 
 
 def write_rrd(path: Path, prep: Prepared, rec: Record, metrics: dict[str, Any]) -> None:
@@ -362,16 +379,26 @@ def write_rrd(path: Path, prep: Prepared, rec: Record, metrics: dict[str, Any]) 
     sc = prep.scenario
     r = rec.trimmed()
     shapes = scene_shapes(prep)
+    signals, modes, _ = declarations(prep.controller)
     stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(sc),
                                 send_properties=False,
                                 batcher_config=rr.ChunkBatcherConfig.NEVER())
     try:
-        stream.save(path, default_blueprint=blueprint(prep.geometry.robot_names,
-                                                      f"{sc.name} on the {sc.plant} plant"))
+        stream.save(path, default_blueprint=blueprint(
+            prep.geometry.robot_names, f"{sc.name} on the {sc.plant} plant", signals, modes))
         stream.send_recording_name(f"{sc.name} ({sc.plant}, seed {sc.seed})")
         _log_static(stream, prep, r, shapes)
         stream.flush()
-        _log_temporal(stream, prep, r, metrics)
+        _log_temporal(stream, prep, r, metrics, signals)
         stream.flush()
     finally:
         stream.disconnect()
+
+
+class RerunSink(FileSink):
+    """``run.rrd``."""
+
+    name = "rrd"
+
+    def write(self, rec: Record, metrics: dict[str, Any]) -> None:
+        write_rrd(self.folder / "run.rrd", self.prep, rec, metrics)

@@ -160,11 +160,3 @@ def yaw_quaternions(phi: np.ndarray) -> np.ndarray:
     q[..., 2] = np.sin(0.5 * phi)
     q[..., 3] = np.cos(0.5 * phi)
     return q
-
-
-def mode_names(convoy: np.ndarray) -> np.ndarray:
-    """Mode per step from the switching blend λ: formation (0), convoy (1), ramp between.
-
-    The same labels as the ``mode`` column of ``timeseries.parquet``.
-    """
-    return np.where(convoy <= 0.0, "formation", np.where(convoy >= 1.0, "convoy", "ramp"))

@@ -1,4 +1,13 @@
-"""``metrics.json`` and ``timeseries.parquet``: the run's tables."""
+"""``metrics.json`` and ``timeseries.parquet``: the run's tables, as sinks.
+
+``timeseries.parquet`` is long format, one row per robot per control step:
+``t`` [s], ``robot``, the record's columns
+(:attr:`formation_mj.simulation.record.Record.columns`: pose, reference,
+commanded and actual wheel speeds, tracking error, gaps, then the
+controller's declared signals), ``saturated`` and ``mode`` (the controller's
+mode label). Written with zstd and no wall-clock metadata, so the same run
+gives the same bytes.
+"""
 
 from __future__ import annotations
 
@@ -9,13 +18,7 @@ from typing import Any
 import numpy as np
 
 from formation_mj.simulation import Record
-
-#: timeseries.parquet columns besides t and robot, from Record.series.
-TIMESERIES_COLUMNS: tuple[str, ...] = (
-    "x", "y", "phi", "ref_x", "ref_y", "ref_phi", "cmd_left", "cmd_right",
-    "wheel_left", "wheel_right", "k1", "k2", "k3", "kp", "dw_oac", "dw_vac",
-    "tracking_error", "d_to", "d_tv",
-)
+from formation_mj.sinks import FileSink
 
 
 def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
@@ -24,30 +27,22 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
 
 
 def timeseries_table(rec: Record, robot_names: tuple[str, ...]) -> Any:
-    """Long-format pyarrow Table: one row per robot per control step.
-
-    Columns: ``t`` [s], ``robot``, ``x``, ``y`` [m], ``phi`` [rad], ``ref_*``,
-    ``cmd_left``/``cmd_right`` (commands after saturation) and
-    ``wheel_left``/``wheel_right`` (actual) [rad/s], ``k1``-``k3``, ``kp``,
-    ``dw_oac``/``dw_vac`` [rad/s], ``tracking_error``/``d_to``/``d_tv`` [m],
-    ``saturated`` and ``mode`` ("formation", "convoy" or "ramp").
-    """
+    """Long-format pyarrow Table: one row per robot per control step (module docstring)."""
     import pyarrow as pa
 
     r = rec.trimmed()
     steps, n = r.steps, len(robot_names)
-    # Mode labels by index (0 formation, 1 ramp, 2 convoy), the string column
-    # taken from them: numpy strings would be converted to Arrow one by one.
-    mode = np.where(r.convoy <= 0.0, 0, np.where(r.convoy >= 1.0, 2, 1)).astype(np.int8)
     cols: dict[str, Any] = {
         "t": pa.array(np.repeat(r.t, n)),
         "robot": pa.DictionaryArray.from_arrays(
             pa.array(np.tile(np.arange(n, dtype=np.int32), steps)), pa.array(robot_names)),
     }
-    for name in TIMESERIES_COLUMNS:
+    for name in r.columns:
         cols[name] = pa.array(r.series[name].reshape(-1))
     cols["saturated"] = pa.array(r.saturated.reshape(-1))
-    cols["mode"] = pa.array(["formation", "ramp", "convoy"]).take(np.repeat(mode, n))
+    # The string column taken from the labels by index: numpy strings would be
+    # converted to Arrow one by one.
+    cols["mode"] = pa.array(list(r.modes)).take(np.repeat(r.mode.astype(np.int64), n))
     return pa.table(cols)
 
 
@@ -57,3 +52,21 @@ def write_timeseries(path: Path, rec: Record, robot_names: tuple[str, ...]) -> N
 
     pq.write_table(timeseries_table(rec, robot_names), path, compression="zstd")
 
+
+class MetricsSink(FileSink):
+    """``metrics.json``."""
+
+    name = "metrics"
+
+    def write(self, rec: Record, metrics: dict[str, Any]) -> None:
+        write_metrics(self.folder / "metrics.json", metrics)
+
+
+class TimeseriesSink(FileSink):
+    """``timeseries.parquet``."""
+
+    name = "timeseries"
+
+    def write(self, rec: Record, metrics: dict[str, Any]) -> None:
+        write_timeseries(self.folder / "timeseries.parquet", rec,
+                         self.prep.geometry.robot_names)

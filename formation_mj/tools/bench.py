@@ -108,43 +108,32 @@ class _TimedPlant:
 
 def closed_loop(sc: Scenario) -> tuple[float, float, float]:
     """(seconds for simulate + metrics, of it in plant.step, of it in compute_metrics)."""
-    from formation_mj.metrics import compute_metrics
-    from formation_mj.simulation import Prepared, prepare, simulate
+    import dataclasses
+
+    from formation_mj.simulation import prepare
+    from formation_mj.tools.pipeline import run
 
     prep = prepare(sc)
     timed = _TimedPlant(prep.plant)
-    prep = Prepared(sc, timed, prep.trajectory)  # type: ignore[arg-type]
-    t0 = time.perf_counter()
-    rec = simulate(prep)
-    t1 = time.perf_counter()
-    compute_metrics(prep, rec)
-    t2 = time.perf_counter()
-    return t2 - t0, timed.step_s, t2 - t1
+    res = run(dataclasses.replace(prep, plant=timed))
+    s = res.seconds
+    return s["simulate"] + s["metrics"], timed.step_s, s["metrics"]
 
 
 def with_sinks(sc: Scenario, out: Path) -> tuple[float, float]:
     """(seconds for the closed loop writing rrd, mcap, parquet and metrics; figure seconds).
 
     The same work as :func:`closed_loop` plus every sink of ``formation-mj
-    run``; the figures are drawn afterwards from the written folder and
-    timed on their own.
+    run`` (through :func:`formation_mj.tools.pipeline.run` into ``out``); the
+    figures are drawn afterwards from the written folder and timed on their own.
     """
-    from formation_mj.metrics import compute_metrics
-    from formation_mj.simulation import prepare, simulate
+    from formation_mj.simulation import prepare
     from formation_mj.sinks.figures import figure_data_from_dir, write_figures
-    from formation_mj.sinks.mcap_log import McapSink
-    from formation_mj.sinks.rerun_log import write_rrd
-    from formation_mj.sinks.tables import write_metrics, write_timeseries
+    from formation_mj.tools.pipeline import run
 
-    out.mkdir(parents=True, exist_ok=True)
-    prep = prepare(sc)
-    t0 = time.perf_counter()
-    rec = simulate(prep, observers=[McapSink(out / "run.mcap", prep)])
-    metrics = compute_metrics(prep, rec)
-    write_metrics(out / "metrics.json", metrics)
-    write_timeseries(out / "timeseries.parquet", rec, prep.geometry.robot_names)
-    write_rrd(out / "run.rrd", prep, rec, metrics)
-    total = time.perf_counter() - t0
+    res = run(prepare(sc), out, sinks=["mcap", "rrd"])
+    s = res.seconds
+    total = s["simulate"] + s["metrics"] + s["outputs"]
     t0 = time.perf_counter()
     write_figures(out, figure_data_from_dir(out))
     return total, time.perf_counter() - t0
@@ -154,9 +143,8 @@ def fuzzy_numbers(n_inputs: int, batch: int, n_sk: int, seed: int = 0) -> dict[s
     """Batched OAC/VAC against skfuzzy on the same random inputs."""
     import warnings
 
-    from formation_mj.control.cosic2013.fuzzy import (
-        ObstacleFuzzy,
-        VehicleFuzzy,
+    from formation_mj.control.cosic2013.fuzzy import ObstacleFuzzy, VehicleFuzzy
+    from formation_mj.control.cosic2013.fuzzy_reference import (
         build_skfuzzy_oac,
         build_skfuzzy_vac,
         evaluate_skfuzzy,
@@ -261,9 +249,9 @@ def peak_rss_mb(n: int, duration: float) -> float:
     code = (
         "import resource, sys\n"
         "from formation_mj.tools.bench import scaling_scenario\n"
-        "from formation_mj.simulation import prepare, simulate\n"
+        "from formation_mj.tools.pipeline import run\n"
         f"sc = scaling_scenario({n}, {duration})\n"
-        "simulate(prepare(sc))\n"
+        "run(sc)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from formation_mj.scenario import Scenario, ScenarioError, load_scenario, parse_value
+from formation_mj.scenario import Scenario, ScenarioError, load_scenario
 from formation_mj.tools.expectations import (
     REPORT_HEADER,
     Outcome,
@@ -43,6 +43,7 @@ from formation_mj.tools.expectations import (
     report,
     report_rows,
 )
+from formation_mj.tools.options import parse_sets
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -103,13 +104,10 @@ def run_job(job: Job) -> dict[str, Any]:
     """
     t0 = time.perf_counter()
     try:
-        from formation_mj.metrics import compute_metrics
-        from formation_mj.simulation import prepare, simulate
+        from formation_mj.tools.pipeline import run
 
         sc = load_scenario(job.path, plant=job.plant, overrides=dict(job.overrides))
-        prep = prepare(sc)
-        rec = simulate(prep)
-        metrics = compute_metrics(prep, rec)
+        metrics = run(sc).metrics
         return {"metrics": metrics, "error": None, "invalid": False,
                 "wall_s": time.perf_counter() - t0}
     except ScenarioError as exc:
@@ -332,17 +330,6 @@ def write_junit(path: str | Path, results: Sequence[CheckResult]) -> None:
     buf = io.BytesIO()
     tree.write(buf, encoding="utf-8", xml_declaration=True)
     atomic_write(p, buf.getvalue())
-
-
-def parse_sets(items: Sequence[str] | None, source: str = "--set") -> dict[str, Any]:
-    """``KEY=VALUE`` strings to overrides (values parsed as TOML)."""
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ScenarioError(source, "--set", f"expected dotted.key=value, got {item!r}")
-        out[key.strip()] = parse_value(value.strip())
-    return out
 
 
 def cmd_check(args: Any) -> int:

@@ -171,7 +171,8 @@ def compare_numbers(robot_names: Sequence[str], xy: Mapping[str, Sequence[np.nda
         runs[plant]["contacts"] = len(m["contacts"])
         runs[plant]["mode_switches"] = m.get("mode_switches", [])
     m0 = metrics["mujoco"]
-    return {"scenario": m0["scenario"], "seed": m0["seed"], "preset": m0["preset"],
+    return {"scenario": m0["scenario"], "seed": m0["seed"],
+            "controller": m0["controller_label"],
             "robots": robots, "runs": runs}
 
 
@@ -200,7 +201,7 @@ def compare_markdown(numbers: Mapping[str, Any], source: str) -> str:
     lines = [
         f"# Physics vs ideal kinematics: `{numbers['scenario']}`",
         "",
-        f"Scenario `{source}`, {numbers['preset']} gains, seed {numbers['seed']}, run on the "
+        f"Scenario `{source}`, {numbers['controller']}, seed {numbers['seed']}, run on the "
         "MuJoCo plant (M) and on the paper's ideal kinematic plant (K) with the same "
         "controllers. Distances in metres.",
         "",
@@ -362,20 +363,18 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
         ``out_dir`` may not be replaced (:func:`formation_mj.tools.outputs.check_output_dir`;
         ``overwrite`` replaces a folder formation-mj did not write).
     """
-    from formation_mj.metrics import compute_metrics
-    from formation_mj.simulation import prepare, simulate
-    from formation_mj.sinks.tables import write_metrics, write_timeseries
+    from formation_mj.sinks import make
     from formation_mj.tools.outputs import atomic_directory, check_output_dir
+    from formation_mj.tools.pipeline import run
 
     ov = dict(overrides or {})
     scs = {p: load_scenario(scenario, plant=p, overrides=ov) for p in ORDER}
     out = Path(out_dir) if out_dir else Path("runs") / f"{scs['mujoco'].name}-compare"
     check_output_dir(out, overwrite, inputs=[scenario])
-    preps = {p: prepare(sc) for p, sc in scs.items()}
-    recs = {p: simulate(preps[p]) for p in ORDER}
-    metrics = {p: json.loads(json.dumps(compute_metrics(preps[p], recs[p]), allow_nan=False))
-               for p in ORDER}
-    names = preps["mujoco"].geometry.robot_names
+    runs = {p: run(scs[p]) for p in ORDER}
+    recs = {p: runs[p].record for p in ORDER}
+    metrics = {p: json.loads(json.dumps(runs[p].metrics, allow_nan=False)) for p in ORDER}
+    names = runs["mujoco"].prepared.geometry.robot_names
     xy = {p: [positions(recs[p].trimmed().series, i) for i in range(len(names))]
           for p in ORDER}
     numbers = compare_numbers(names, xy, metrics)
@@ -383,12 +382,13 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
     t = recs[longest].trimmed().t
     sc = scs["mujoco"]
     title = (f"Scenario '{sc.name}' on the MuJoCo plant (solid) and the kinematic plant "
-             f"(dashed): {sc.control.preset} gains, seed {sc.seed}")
+             f"(dashed): {metrics['mujoco']['controller_label']}, seed {sc.seed}")
     with atomic_directory(out, "compare", overwrite, inputs=[scenario]) as tmp:
         for p in ORDER:
             (tmp / p).mkdir()
-            write_metrics(tmp / p / "metrics.json", metrics[p])
-            write_timeseries(tmp / p / "timeseries.parquet", recs[p], names)
+            for sink in make(["metrics", "timeseries"]):
+                sink.open(tmp / p, runs[p].prepared)
+                sink.write(recs[p], metrics[p])
         (tmp / "compare.json").write_text(
             json.dumps(numbers, indent=2, sort_keys=True, allow_nan=False) + "\n")
         (tmp / "compare.md").write_text(compare_markdown(numbers, str(scenario)) + "\n",
@@ -400,7 +400,7 @@ def run_compare(scenario: str | Path, out_dir: str | Path | None = None,
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``formation-mj compare``: see the module docstring."""
-    from formation_mj.cli import cli_overrides
+    from formation_mj.tools.options import cli_overrides
     from formation_mj.tools.outputs import OutputKept
 
     try:

@@ -15,7 +15,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from formation_mj.scenario.expect import KeySpec, Limit, key_specs
+from formation_mj.scenario.expect import KeySpec, Limit
 
 # --------------------------------------------------------------------------
 # Evaluation.
@@ -120,8 +120,8 @@ def _measure(spec: KeySpec, robot: str, metrics: Mapping[str, Any],
         return r.get("rms_formation_error_m"), []
     if name == "max_saturation_fraction":
         return r.get("saturation_fraction"), []
-    if name == "min_vac_correction_rad_s":
-        return r.get("max_vac_correction_rad_s"), []
+    if spec.metric is not None:
+        return r.get(spec.metric), []
     raise KeyError(name)  # pragma: no cover - every per-robot key is handled above
 
 
@@ -154,16 +154,22 @@ def evaluate(limits: Sequence[Limit], metrics: Mapping[str, Any]) -> list[Outcom
     list of Outcome
         ``completed`` first, then one row per limit in order.
     """
-    specs = key_specs()
     robots = tuple(metrics["robots"])
     done = bool(metrics.get("completed", True))
     out = [Outcome("completed", "completed", None, "no physics failure",
                    None, "yes" if done else "FAILED", done,
                    note="" if done else str(metrics.get("failure")))]
     for lim in limits:
-        spec = specs[lim.key]
+        spec = lim.spec
         cmp = "<=" if spec.kind == "max" else ">="
         limit_text = f"{cmp} {_fmt(lim.value, spec.unit)}"
+        ran = metrics.get("controller")
+        if spec.controller is not None and ran is not None and spec.controller != ran:
+            out.append(Outcome(lim.label, lim.key, lim.value, limit_text, None,
+                               f"n/a ({ran})", True,
+                               note=f"declared by controller {spec.controller}; "
+                                    f"the run used {ran}"))
+            continue
         if lim.key == "reach_goal_within_s":
             gt = metrics.get("goal_time_s")
             ok = gt is not None and gt <= lim.value

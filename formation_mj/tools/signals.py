@@ -24,6 +24,12 @@ class StopFlag:
     def _handler(self, signum: int, frame: Any) -> None:
         self.signum = signum
 
+    def reason(self) -> str | None:
+        """``"interrupted by SIGTERM"`` once a signal came, else None (a loop's stop test)."""
+        if self.signum is None:
+            return None
+        return f"interrupted by {signal.Signals(self.signum).name}"
+
     @contextmanager
     def armed(self) -> Iterator[None]:
         if threading.current_thread() is not threading.main_thread():

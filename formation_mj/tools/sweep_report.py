@@ -25,7 +25,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from formation_mj.tools.sweep import Sweep
+    from formation_mj.tools.sweep_spec import Sweep
 
 #: Criteria of the summary: (row column, "min" or "max" is better, label).
 CRITERIA: tuple[tuple[str, str, str], ...] = (

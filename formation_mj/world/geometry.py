@@ -8,6 +8,7 @@ only holds the values and never imports mujoco, so the controllers can use it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, vectorize
@@ -93,9 +94,34 @@ class FleetGeometry:
 # an argmin over all points would. Building is O(m), a query O(1) on average
 # for points spread over the plane (the controllers' case), O(m) at worst.
 
-#: (x, y, r, r_max, x0, y0, cell, nx, ny, start, items, brute): the arrays of
-#: :func:`grid_tables`; ``brute`` scans every point (small sets are faster so).
-GridTables = tuple
+class GridTables(NamedTuple):
+    """The uniform grid of :func:`grid_tables` over m circles, for :func:`nearest_by_gap`.
+
+    Attributes
+    ----------
+    x, y, r : (m,) circle centres and radii [m].
+    r_max : the largest radius [m] (0 without circles).
+    x0, y0 : the grid's lower-left corner [m].
+    cell : cell side [m].
+    nx, ny : cells along x and y.
+    start : (nx·ny + 1,) the circles of cell c = i·ny + j are
+        ``items[start[c]:start[c + 1]]``.
+    items : (m,) circle indices sorted by cell.
+    brute : scan every circle instead (small sets are faster so).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    r: np.ndarray
+    r_max: float
+    x0: float
+    y0: float
+    cell: float
+    nx: int
+    ny: int
+    start: np.ndarray
+    items: np.ndarray
+    brute: bool
 
 
 @njit(cache=True)
@@ -145,11 +171,11 @@ def grid_tables(x: np.ndarray, y: np.ndarray, r: np.ndarray, brute: bool,
     m = x.size
     r_max = r.max() if m else 0.0
     if brute or m == 0:
-        return (x, y, r, r_max, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, np.int64),
-                np.arange(m), True)
+        return GridTables(x, y, r, r_max, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, np.int64),
+                          np.arange(m), True)
     cell = _cell_size(x, y, max(min_cell, 2.0 * r_max, 1e-9))
     x0, y0, nx, ny, start, items = _bucket(x, y, cell)
-    return (x, y, r, r_max, x0, y0, cell, nx, ny, start, items, False)
+    return GridTables(x, y, r, r_max, x0, y0, cell, nx, ny, start, items, False)
 
 
 @njit(cache=True)

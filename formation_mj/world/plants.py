@@ -131,7 +131,7 @@ def _safe_periods(qpos: np.ndarray, qvel: np.ndarray, qpos_pose: np.ndarray,
         x[i], y[i] = qpos[qpos_pose[i, 0]], qpos[qpos_pose[i, 1]]
         speed[i] = np.hypot(qvel[qvel_xy[i, 0]], qvel[qvel_xy[i, 1]])
     horizon = np.inf
-    if obstacles[0].size:
+    if obstacles.x.size:
         for i in range(n):
             gap, _ = nearest_by_gap(obstacles, x[i], y[i])
             gap = max(gap - footprint[i] - slack, 0.0)

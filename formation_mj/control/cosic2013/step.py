@@ -1,7 +1,7 @@
-"""One control step for every robot, compiled: the closed loop's hot path.
+"""One control step of the paper's controllers for every robot, compiled: the hot path.
 
-:func:`control_step` chains the paper's controllers exactly as
-:mod:`formation_mj.simulation` describes them, for all robots in one call:
+:func:`control_step` chains the paper's controllers for all robots in one
+call (Ćosić et al. 2013):
 
 1. the realised leader path grows (:func:`~formation_mj.control.references.path_append`);
 2. nearest obstacle per robot, eq. (6) (grid index, exact);
@@ -13,123 +13,194 @@
 5. TTC, eqs. (3)-(5); OAC and VAC, Tables 1-2 (only inside the activation
    distances, where a rule can fire); CC, eqs. (8)-(9); saturation;
    anti-windup;
-6. the row of the record.
+6. this step's outputs: wheel commands, references, the declared signals
+   (:data:`SIGNALS`) and the mode.
 
 Every equation lives in its own module as a scalar compiled function
 (``ttc_one``, ``cc_weights_one``, ``mamdani_one``, ...) that the module's numpy
 API and the tests call as well; this module only composes them, so the loop
-costs one Python call per control step instead of a few hundred numpy calls
-(issue 5). It never imports mujoco.
+costs one Python call per control step instead of a few hundred numpy calls.
+The arguments are named bundles (``typing.NamedTuple``, which numba takes in
+nopython mode): a new gain is one field of :class:`Gains`. It never imports
+mujoco.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from formation_mj.control.cosic2013.combined import cc_weights_one, combine_one, saturate_one
-from formation_mj.control.cosic2013.fuzzy import mamdani_one
+from formation_mj.control.cosic2013.fuzzy import MamdaniTables, mamdani_one
 from formation_mj.control.cosic2013.ttc import integrate_one, scheduled_kp_one, ttc_one
+from formation_mj.control.interface import Signal
 from formation_mj.control.neighbours import nearest_obstacles_into, nearest_robots_into
-from formation_mj.control.references import path_append, slot_pose_one
-from formation_mj.control.switching import LAM, switch_update
-from formation_mj.world.geometry import wrap1
+from formation_mj.control.references import PathState, path_append_state, slot_pose_state
+from formation_mj.control.switching import SwitchTables, blend, switch_update
+from formation_mj.world.geometry import GridTables
 
-#: Per-robot time series recorded at every control step, shape (steps, robots),
-#: in the order of the record's first axis (see :class:`formation_mj.simulation.Record`).
-SERIES: tuple[str, ...] = (
-    "x", "y", "phi", "ref_x", "ref_y", "ref_phi", "cmd_left", "cmd_right",
-    "wheel_left", "wheel_right", "k1", "k2", "k3", "kp", "dw_oac", "dw_vac",
-    "tracking_error", "d_to", "d_tv", "formation_x", "formation_y",
+#: The per-robot signals the step writes, in the order of ``out.signals``' rows.
+SIGNALS: tuple[Signal, ...] = (
+    Signal("k1", "1", "CC weight of the TTC, K1 of eq. (9)", "CC weights K1 K2 K3 (eq. 9)"),
+    Signal("k2", "1", "CC weight of the OAC, K2 of eq. (9)", "CC weights K1 K2 K3 (eq. 9)"),
+    Signal("k3", "1", "CC weight of the VAC, K3 of eq. (9)", "CC weights K1 K2 K3 (eq. 9)"),
+    Signal("kp", "1/s", "TTC proportional gain Kp (eq. 11 for followers)", "Kp (eq. 11)"),
+    Signal("dw_oac", "rad/s", "OAC correction K_OAC·Δω'_OAC, eq. (6)",
+           "OAC / VAC corrections (eqs. 6-7)"),
+    Signal("dw_vac", "rad/s", "VAC correction K_VAC·Δω'_VAC, eq. (7)",
+           "OAC / VAC corrections (eqs. 6-7)"),
+    Signal("oac_term", "rad/s", "what the OAC adds to the wheels, K2·Δω_OAC of eq. (8)",
+           "wheel terms of eq. (8)"),
+    Signal("vac_term", "rad/s", "what the VAC adds to the wheels, K3·Δω_VAC of eq. (8)",
+           "wheel terms of eq. (8)"),
+    Signal("convoy", "1", "switching blend λ: 0 formation, 1 convoy (paper §5)",
+           "formation (0) / convoy (1) blend"),
 )
+(_K1, _K2, _K3, _KP, _DWO, _DWV, _OAC, _VAC, _LAM) = range(len(SIGNALS))
 
-#: Rows of the per-robot gain table passed to :func:`control_step` (row 0 of
-#: each column is the leader): see :class:`formation_mj.scenario.params.LeaderGains` and
-#: ``FollowerGains``; ``wmax`` is the wheel limit read from the model [rad/s],
-#: ``footprint`` the bumper radius [m].
-GAIN_ROWS: tuple[str, ...] = (
-    "ti", "k", "d0", "a_v", "a_phi", "k_oac", "k_vac", "k1_min", "k2_max", "k3_max",
-    "d_ko", "d_kv", "wmax", "footprint",
-)
-(_TI, _K, _D0, _AV, _APHI, _KOAC, _KVAC, _K1MIN, _K2MAX, _K3MAX, _DKO, _DKV, _WMAX,
- _FP) = range(len(GAIN_ROWS))
-(_X, _Y, _PHI, _RX, _RY, _RPHI, _CL, _CR, _WL, _WR, _K1, _K2, _K3, _KP, _DWO, _DWV, _ERR,
- _DTO, _DTV, _FX, _FY) = range(len(SERIES))
+
+class Gains(NamedTuple):
+    """Per-robot gains and limits (n,), row 0 the leader (eqs. 3-11).
+
+    Attributes
+    ----------
+    ti, k, d0, a_v, a_phi : TTC (eqs. 3-4): Ti [s], k [s/m], d0 [m], a_v [rad/m], a_phi.
+    ts : the T_s of eq. (5) [s].
+    k_oac, k_vac : OAC / VAC gains [rad/s] (the leader's K_VAC is 0).
+    k1_min, k2_max, k3_max : CC weight limits, eq. (9).
+    d_ko, d_kv : OAC / VAC activation distances [m].
+    wmax : wheel speed limit from the model [rad/s].
+    footprint : the distance the controllers subtract for a robot [m].
+    """
+
+    ti: np.ndarray
+    k: np.ndarray
+    d0: np.ndarray
+    a_v: np.ndarray
+    a_phi: np.ndarray
+    ts: np.ndarray
+    k_oac: np.ndarray
+    k_vac: np.ndarray
+    k1_min: np.ndarray
+    k2_max: np.ndarray
+    k3_max: np.ndarray
+    d_ko: np.ndarray
+    d_kv: np.ndarray
+    wmax: np.ndarray
+    footprint: np.ndarray
+
+
+class KpSchedule(NamedTuple):
+    """The followers' Kp schedule of eq. (11): [1/s], [1/s], [m], [m]."""
+
+    kp_min: float
+    kp_max: float
+    d_c1: float
+    d_c2: float
+
+
+class Fuzzy(NamedTuple):
+    """The three fuzzy controllers' tables (:class:`MamdaniTables`)."""
+
+    oac_leader: MamdaniTables
+    oac_followers: MamdaniTables
+    vac: MamdaniTables
+
+
+class LeaderReference(NamedTuple):
+    """The leader's planned reference at every control step.
+
+    Attributes
+    ----------
+    xy : (steps, 2) position [m]; phi : (steps,) heading [rad];
+    vel : (steps, 2) velocity [m/s]; sigma : (steps,) arc length [m].
+    """
+
+    xy: np.ndarray
+    phi: np.ndarray
+    vel: np.ndarray
+    sigma: np.ndarray
+
+
+class State(NamedTuple):
+    """The controllers' state, updated in place.
+
+    Attributes
+    ----------
+    e_int : (n, 2) TTC integral e_zi [m·s].
+    kp : (n,) Kp [1/s].
+    prev_meas : (n, 3) last measured poses (the velocities of eq. 7).
+    prev_ref : (nf + 1, 2) last follower references [m] (row nf: 1 once set).
+    scratch : (7, n) work space.
+    """
+
+    e_int: np.ndarray
+    kp: np.ndarray
+    prev_meas: np.ndarray
+    prev_ref: np.ndarray
+    scratch: np.ndarray
+
+
+class Output(NamedTuple):
+    """The arrays of a :class:`~formation_mj.control.interface.StepOutput`."""
+
+    cmd: np.ndarray
+    saturated: np.ndarray
+    reference: np.ndarray
+    signals: np.ndarray
+    mode: np.ndarray
 
 
 @njit(cache=True)
-def control_step(
-    k: int, h: float, meas: np.ndarray, truth: np.ndarray, wheels: np.ndarray, noisy: bool,
-    lead_xy: np.ndarray, lead_phi: np.ndarray, lead_vel: np.ndarray, lead_sigma: np.ndarray,
-    path_s: np.ndarray, path_xy: np.ndarray, path_phi: np.ndarray, path_count: np.ndarray,
-    heading0: np.ndarray, min_step: float,
-    switch: tuple, obstacles: tuple,
-    oac_leader: tuple, oac_followers: tuple, vac: tuple,
-    gains: np.ndarray, kp_schedule: np.ndarray, policy: int,
-    e_int: np.ndarray, kp: np.ndarray, prev_meas: np.ndarray, prev_ref: np.ndarray,
-    scratch: np.ndarray, cmd: np.ndarray,
-    rows: np.ndarray, saturated: np.ndarray, convoy: np.ndarray,
-) -> bool:
-    """Advance every controller by one control period and record row ``k``.
+def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path: PathState,
+                 switch: SwitchTables, obstacles: GridTables, fuzzy: Fuzzy, gains: Gains,
+                 kp_schedule: KpSchedule, policy: int, state: State, out: Output) -> bool:
+    """Advance every controller by one control period and write ``out``.
 
     Parameters
     ----------
-    k : control step index; ``h`` the control period Ts [s].
+    k : control step index; ``h`` the control period [s].
     meas : (n, 3) measured poses x, y [m], φ [rad] (what the controllers see).
-    truth : (n, 3) true poses (recorded; with ``noisy`` also the recorded
-        tracking error and gaps are the true ones).
-    wheels : (n, 2) actual wheel speeds [rad/s] (recorded).
-    lead_xy, lead_phi, lead_vel, lead_sigma : the leader's planned reference
-        at every step: (steps, 2) [m], (steps,) [rad], (steps, 2) [m/s],
-        (steps,) arc length [m].
-    path_s, path_xy, path_phi, path_count, heading0, min_step : the arrays of
-        :class:`~formation_mj.control.references.LeaderPath` (updated in place).
-    switch : the arguments of :func:`switch_update` from ``p_form`` to
-        ``state`` (:meth:`FormationSwitch.kernel_args`).
-    obstacles : :attr:`formation_mj.world.geometry.ObstacleIndex.tables`.
-    oac_leader, oac_followers, vac : ``tables`` of the fuzzy controllers.
-    gains : (len(GAIN_ROWS), n) per-robot gains and limits.
-    kp_schedule : [Kp_min, Kp_max, d_c1, d_c2] of the followers, eq. (11).
+    lead : the leader's planned reference at every step.
+    path : the realised leader path (appended in place).
+    switch : the formation/convoy switching (updated in place).
+    obstacles : the obstacles' grid index.
+    fuzzy, gains, kp_schedule : the controllers.
     policy : saturation policy code (``SATURATION_POLICIES``).
-    e_int, kp, prev_meas, prev_ref : controller state, updated in place:
-        (n, 2) TTC integral [m·s], (n,) Kp [1/s], (n, 3) last measured poses,
-        (nf + 1, 2) last follower references [m] (row nf: 1 once set).
-    scratch : (12, n) work space.
-    cmd : (n, 2) output wheel commands [rad/s] after saturation.
-    rows, saturated, convoy : the record (len(SERIES), steps, n), (steps, n),
-        (steps,), row ``k`` written.
+    state : updated in place.
+    out : this step's wheel commands (n, 2) [rad/s] after saturation, the
+        saturated flags, references (n, 3), the signals (:data:`SIGNALS`
+        rows) and the mode (0 formation, 1 ramp, 2 convoy).
 
     Returns
     -------
-    True if the formation/convoy mode switched on this step.
+    True if the formation/convoy target switched on this step.
     """
     n = meas.shape[0]
     nf = n - 1
-    fp = gains[_FP]
-    path_append(path_s, path_xy, path_phi, path_count, meas[0, 0], meas[0, 1], meas[0, 2],
-                min_step)
-    count = path_count[0]
-    s_now = path_s[count - 1]
+    fp = gains.footprint
+    e_int, kp, prev_meas, prev_ref, scratch = (state.e_int, state.kp, state.prev_meas,
+                                               state.prev_ref, state.scratch)
+    sig = out.signals
+    path_append_state(path, meas[0, 0], meas[0, 1], meas[0, 2])
+    s_now = path.s[path.count[0] - 1]
     # Eq. (6).
     to_gap, to_bearing = scratch[0], scratch[1]
     to_index = np.empty(n, np.int64)
     nearest_obstacles_into(meas, fp, obstacles, to_gap, to_bearing, to_index)
     # References: the leader's from the plan, the followers' from eq. (2).
     p_now, q_now = scratch[2, :nf], scratch[3, :nf]
-    (p_form, q_form, p_convoy, clear, reach, slot_reach, sw_tables, plan_s, plan_next,
-     ramp, lookahead, hold, enabled, last_blocked, sw_state) = switch
-    switched = switch_update(meas[0, 0], meas[0, 1], meas[0, 2], s_now, lead_sigma[k],
-                             to_gap[0] + fp[0], p_form, q_form, p_convoy, clear, reach,
-                             slot_reach, sw_tables, plan_s, plan_next, ramp, lookahead,
-                             hold, enabled, last_blocked, sw_state, p_now, q_now)
-    ref = np.empty((n, 3))
+    switched = switch_update(meas[0, 0], meas[0, 1], meas[0, 2], s_now, lead.sigma[k],
+                             to_gap[0] + fp[0], switch, p_now, q_now)
+    ref = out.reference
     v_ref = np.empty((n, 2))
-    ref[0, 0], ref[0, 1], ref[0, 2] = lead_xy[k, 0], lead_xy[k, 1], lead_phi[k]
-    v_ref[0, 0], v_ref[0, 1] = lead_vel[k, 0], lead_vel[k, 1]
+    ref[0, 0], ref[0, 1], ref[0, 2] = lead.xy[k, 0], lead.xy[k, 1], lead.phi[k]
+    v_ref[0, 0], v_ref[0, 1] = lead.vel[k, 0], lead.vel[k, 1]
     have_prev = prev_ref[nf, 0] == 1.0
     for i in range(nf):
-        x, y, phi = slot_pose_one(path_s, path_xy, path_phi, count, heading0[0], heading0[1],
-                                  s_now, p_now[i], q_now[i])
+        x, y, phi = slot_pose_state(path, s_now, p_now[i], q_now[i])
         ref[i + 1, 0], ref[i + 1, 1], ref[i + 1, 2] = x, y, phi
         if have_prev:
             v_ref[i + 1, 0] = (x - prev_ref[i, 0]) / h
@@ -137,9 +208,6 @@ def control_step(
         else:
             v_ref[i + 1, 0] = v_ref[i + 1, 1] = 0.0
         prev_ref[i, 0], prev_ref[i, 1] = x, y
-        fx, fy, _ = slot_pose_one(path_s, path_xy, path_phi, count, heading0[0], heading0[1],
-                                  s_now, p_form[i], q_form[i])
-        rows[_FX, k, i + 1], rows[_FY, k, i + 1] = fx, fy
     prev_ref[nf, 0] = 1.0
     # Eq. (7): velocities from the measured poses' backward difference.
     vel = np.empty((n, 2))
@@ -151,48 +219,36 @@ def control_step(
     tv_index = np.empty(n, np.int64)
     nearest_robots_into(meas, vel, fp, tv_gap, tv_bearing, tv_index, tv_closing)
     for i in range(1, n):  # eq. (11)
-        kp[i] = scheduled_kp_one(min(to_gap[i], tv_gap[i]), kp_schedule[0], kp_schedule[1],
-                                 kp_schedule[2], kp_schedule[3])
+        kp[i] = scheduled_kp_one(min(to_gap[i], tv_gap[i]), kp_schedule.kp_min,
+                                 kp_schedule.kp_max, kp_schedule.d_c1, kp_schedule.d_c2)
+    lam = blend(switch)
     for i in range(n):
         w_lt, w_dt, e_x, e_y, active, _, _, _, _ = ttc_one(
             meas[i, 0], meas[i, 1], meas[i, 2], ref[i, 0], ref[i, 1], ref[i, 2], v_ref[i, 0],
-            v_ref[i, 1], e_int[i, 0], e_int[i, 1], kp[i], gains[_TI, i], gains[_K, i],
-            gains[_D0, i], gains[_AV, i], gains[_APHI, i], h)
+            v_ref[i, 1], e_int[i, 0], e_int[i, 1], kp[i], gains.ti[i], gains.k[i],
+            gains.d0[i], gains.a_v[i], gains.a_phi[i], gains.ts[i])
         # OAC / VAC: no rule fires beyond the activation distance (output 0).
         dw_oac = 0.0
-        if to_gap[i] < gains[_DKO, i]:
-            table = oac_leader if i == 0 else oac_followers
+        if to_gap[i] < gains.d_ko[i]:
+            table = fuzzy.oac_leader if i == 0 else fuzzy.oac_followers
             dw_oac = mamdani_one(table, to_gap[i], to_bearing[i], 0.0)
         d_tv = np.inf if i == 0 else tv_gap[i]  # the leader has no VAC (paper §4)
         dw_vac = 0.0
-        if d_tv < gains[_DKV, i]:
-            dw_vac = mamdani_one(vac, tv_gap[i], tv_bearing[i], tv_closing[i])
-        dw_oac *= gains[_KOAC, i]
-        dw_vac *= gains[_KVAC, i]
-        k1, k2, k3 = cc_weights_one(to_gap[i], d_tv, gains[_K1MIN, i], gains[_K2MAX, i],
-                                    gains[_K3MAX, i], gains[_DKO, i], gains[_DKV, i])
+        if d_tv < gains.d_kv[i]:
+            dw_vac = mamdani_one(fuzzy.vac, tv_gap[i], tv_bearing[i], tv_closing[i])
+        dw_oac *= gains.k_oac[i]
+        dw_vac *= gains.k_vac[i]
+        k1, k2, k3 = cc_weights_one(to_gap[i], d_tv, gains.k1_min[i], gains.k2_max[i],
+                                    gains.k3_max[i], gains.d_ko[i], gains.d_kv[i])
         w_l, w_r = combine_one(w_lt, w_dt, dw_oac, dw_vac, k1, k2, k3)
-        w_l, w_r, sat = saturate_one(w_l, w_r, gains[_WMAX, i], policy)
+        w_l, w_r, sat = saturate_one(w_l, w_r, gains.wmax[i], policy)
         e_int[i, 0], e_int[i, 1] = integrate_one(e_int[i, 0], e_int[i, 1], e_x, e_y, active,
                                                  sat, h)
-        cmd[i, 0], cmd[i, 1] = w_l, w_r
-        r = rows[:, k, i]
-        r[_X], r[_Y], r[_PHI] = truth[i, 0], truth[i, 1], truth[i, 2]
-        r[_RX], r[_RY], r[_RPHI] = ref[i, 0], ref[i, 1], wrap1(ref[i, 2])
-        r[_CL], r[_CR], r[_WL], r[_WR] = w_l, w_r, wheels[i, 0], wheels[i, 1]
-        r[_K1], r[_K2], r[_K3], r[_KP] = k1, k2, k3, kp[i]
-        r[_DWO], r[_DWV] = dw_oac, dw_vac
-        r[_ERR] = np.hypot(e_x, e_y)
-        r[_DTO], r[_DTV] = to_gap[i], tv_gap[i]
-        saturated[k, i] = sat
-    rows[_FX, k, 0], rows[_FY, k, 0] = truth[0, 0], truth[0, 1]
-    if noisy:
-        # The record holds the truth; the controllers saw the measurement.
-        nearest_obstacles_into(truth, fp, obstacles, to_gap, to_bearing, to_index)
-        nearest_robots_into(truth, vel, fp, tv_gap, tv_bearing, tv_index, tv_closing)
-        for i in range(n):
-            rows[_ERR, k, i] = np.hypot(ref[i, 0] - truth[i, 0], ref[i, 1] - truth[i, 1])
-            rows[_DTO, k, i] = to_gap[i]
-            rows[_DTV, k, i] = tv_gap[i]
-    convoy[k] = sw_state[LAM]
+        out.cmd[i, 0], out.cmd[i, 1] = w_l, w_r
+        out.saturated[i] = sat
+        sig[_K1, i], sig[_K2, i], sig[_K3, i], sig[_KP, i] = k1, k2, k3, kp[i]
+        sig[_DWO, i], sig[_DWV, i] = dw_oac, dw_vac
+        sig[_OAC, i], sig[_VAC, i] = k2 * dw_oac, k3 * dw_vac
+        sig[_LAM, i] = lam
+    out.mode[0] = 0 if lam <= 0.0 else (2 if lam >= 1.0 else 1)
     return switched

@@ -1,0 +1,134 @@
+"""``cosic2013``: the paper's control structure as one controller of the testbed.
+
+Ćosić, Šušić, Graovac and Katić, "An Algorithm for Formation Control of
+Mobile Robots", Serbian Journal of Electrical Engineering 10(1), 2013: the
+leader tracks the planned trajectory with the PI trajectory-tracking
+controller (TTC, eqs. 3-5) blended with the fuzzy obstacle-avoiding
+controller (OAC, eq. 6, Table 1) by the combined controller (CC, eqs. 8-9);
+each follower tracks its curvilinear reference of eq. (2) on the realised
+leader path with the TTC, the OAC and the fuzzy vehicle-avoiding controller
+(VAC, eq. 7, Table 2), its Kp scheduled by eq. (11); the formation switches
+to a convoy and back (§5, :mod:`formation_mj.control.switching`). The gains
+are eqs. (10)-(11) (:mod:`formation_mj.control.cosic2013.params`); every
+step is one compiled call (:func:`formation_mj.control.cosic2013.step.control_step`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from formation_mj.control.cosic2013.combined import SATURATION_POLICIES
+from formation_mj.control.cosic2013.fuzzy import ObstacleFuzzy, VehicleFuzzy
+from formation_mj.control.cosic2013.params import Cosic2013Config, parse_config
+from formation_mj.control.cosic2013.step import (
+    SIGNALS,
+    Fuzzy,
+    Gains,
+    KpSchedule,
+    LeaderReference,
+    Output,
+    State,
+    control_step,
+)
+from formation_mj.control.interface import (
+    ControlSetup,
+    Observation,
+    RobotMetric,
+    Signal,
+    StepOutput,
+)
+from formation_mj.control.references import LeaderPath
+from formation_mj.control.switching import FormationSwitch
+from formation_mj.world.geometry import ObstacleIndex
+
+
+class Cosic2013:
+    """The paper's TTC + OAC + VAC + CC with formation ↔ convoy switching (Ćosić et al. 2013)."""
+
+    description: ClassVar[str] = ("Ćosić et al. 2013: PI tracking (TTC), fuzzy obstacle and "
+                                  "vehicle avoidance (OAC, VAC), combined controller, "
+                                  "formation-convoy switching")
+    signals: ClassVar[tuple[Signal, ...]] = SIGNALS
+    modes: ClassVar[tuple[str, ...]] = ("formation", "ramp", "convoy")
+    metrics: ClassVar[tuple[RobotMetric, ...]] = (
+        RobotMetric("max_vac_correction_rad_s", signal="vac_term", reduce="max_abs",
+                    unit="rad/s", meaning="the VAC's largest weighted wheel-speed correction, "
+                    "max |K3·Δω_VAC| (eq. 8)", followers_only=True,
+                    expect_key="min_vac_correction_rad_s", expect_kind="min"),
+    )
+    #: Keys of ``[control]`` that are older names of this controller's own keys
+    #: (``[control] preset`` is ``[control.cosic2013] preset``, ...).
+    control_aliases: ClassVar[tuple[str, ...]] = ("preset", "saturation", "leader", "followers")
+
+    @classmethod
+    def label(cls, config: Cosic2013Config | None) -> str:
+        """``"cosic2013, <preset> gains"``."""
+        preset = (config or Cosic2013Config()).preset
+        return f"cosic2013, {preset} gains"
+
+    @classmethod
+    def parse_config(cls, table: Mapping[str, Any], key: str) -> Cosic2013Config:
+        """Validate the ``[control.cosic2013]`` table (:func:`params.parse_config`)."""
+        return parse_config(table, key)
+
+    def reset(self, setup: ControlSetup) -> None:
+        """Build the gains (presets from the model's r and b), fuzzy tables, switching, path."""
+        cfg: Cosic2013Config = setup.config if setup.config is not None else Cosic2013Config()
+        g = setup.geometry
+        n, nf = setup.n_robots, setup.n_robots - 1
+        h = setup.control_period
+        rows = {name: np.empty(n) for name in Gains._fields}
+        for i in range(n):
+            leader, followers = cfg.gains(float(g.wheel_radius[i]), float(g.half_track[i]))
+            own = leader if i == 0 else followers
+            for name in ("ti", "k", "d0", "a_v", "a_phi", "k_oac", "k1_min", "k2_max", "d_ko"):
+                rows[name][i] = getattr(own, name)
+            rows["k_vac"][i] = 0.0 if i == 0 else followers.k_vac
+            rows["k3_max"][i] = 0.0 if i == 0 else followers.k3_max
+            rows["d_kv"][i] = 1.0 if i == 0 else followers.d_kv
+        rows["ts"][:] = h if cfg.heading_ts is None else cfg.heading_ts
+        rows["wmax"][:] = g.wheel_speed_max
+        rows["footprint"][:] = g.footprint_radius
+        self._gains = Gains(**rows)
+        leader, followers = cfg.gains(float(g.wheel_radius[0]), float(g.half_track[0]))
+        self._kp_schedule = KpSchedule(followers.kp_min, followers.kp_max, followers.d_c1,
+                                       followers.d_c2)
+        self._policy = SATURATION_POLICIES[cfg.saturation]
+        self._fuzzy = Fuzzy(ObstacleFuzzy(leader.d_ko).tables,
+                            ObstacleFuzzy(followers.d_ko).tables,
+                            VehicleFuzzy(followers.d_kv).tables)
+        self._obstacles = ObstacleIndex(g.obstacle_centers, g.obstacle_radii).tables
+        start = np.asarray(setup.start, dtype=float)
+        self._path = LeaderPath(start[0], capacity=setup.steps + 1)
+        sw = setup.switching
+        plan = setup.plan
+        self._switch = FormationSwitch(
+            setup.p, setup.q, g.footprint_radius[1:], g.obstacle_centers, g.obstacle_radii,
+            sw.convoy_spacing, sw.ramp_distance, sw.margin, sw.lookahead, sw.hold_distance,
+            plan.path.s, plan.path.xy, plan.path.heading, enabled=sw.enabled)
+        self._switch.check_start(start[0, :2], float(start[0, 2]))
+        self._switch_tables = self._switch.tables
+        # The leader's reference at every control step, computed at once.
+        t_all = np.arange(setup.steps) * h
+        xy, phi, vel = (np.ascontiguousarray(a, dtype=float) for a in plan.sample(t_all))
+        self._lead = LeaderReference(xy, phi, vel,
+                                     np.ascontiguousarray(plan.s_at(t_all), dtype=float))
+        self._state = State(np.zeros((n, 2)), np.full(n, leader.kp), start.copy(),
+                            np.zeros((nf + 1, 2)), np.empty((7, n)))
+        self._h = h
+        self._out: Output | None = None
+        self._out_of: StepOutput | None = None
+
+    def step(self, obs: Observation, out: StepOutput) -> str | None:
+        """One compiled call for every robot; the new target mode on a switch."""
+        if out is not self._out_of:
+            self._out_of = out
+            self._out = Output(out.cmd, out.saturated, out.reference, out.signals, out.mode)
+        if control_step(obs.k, self._h, obs.pose, self._lead, self._path.state,
+                        self._switch_tables, self._obstacles, self._fuzzy, self._gains,
+                        self._kp_schedule, self._policy, self._state, self._out):
+            return self._switch.mode
+        return None

@@ -1,0 +1,210 @@
+"""The paper's gains (eqs. 10-11) and the ``[control.cosic2013]`` table.
+
+Every gain of the paper's controllers has its default here, once, as frozen
+dataclasses. Names follow the paper's notation (Ćosić et al. 2013, eqs. 3-11),
+so ``[control.cosic2013.followers] k_oac = 21`` reads like the paper's
+``K_ΔOAC = 21``. The older spelling of the same keys, ``[control] preset``,
+``[control] saturation``, ``[control.leader]`` and ``[control.followers]``,
+is accepted as an alias (``Cosic2013.control_aliases``).
+
+Two gain presets are defined, selected by ``preset``:
+
+``"paper"``
+    Eqs. (10)-(11) verbatim: a_v = 66.68, a_phi = 9.33. a_v is four times the
+    kinematic value 1/r = 16.67 rad/m and a_phi 3.7 times b/r = 2.5, so the
+    unsaturated heading loop of eq. (5) has a per-period gain of
+    (r/b)·a_phi = 3.73 > 2: it is only held by wheel saturation (bang-bang).
+``"smooth"``
+    The documented well-behaved alternative: a_v = 1/r (eq. (4) inverts
+    eq. (1) exactly for the speed) and a_phi = 0.2·b/r, so the heading error
+    of eq. (5) closes by 20 % per control period (a time constant of about
+    45 ms at Ts = 0.01 s, which the wheels can follow without sitting on
+    their limits). r and b are each robot's, read from the compiled model.
+    Everything else as the paper.
+
+See README "Gain presets" for what each does on both plants, measured.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from formation_mj.scenario.validation import (
+    Checker,
+    Invalid,
+    choice,
+    fraction,
+    nonneg,
+    positive,
+    table,
+)
+
+#: Names of the selectable gain presets.
+PRESETS: tuple[str, ...] = ("paper", "smooth")
+#: Saturation policies of eq. (9)'s output (the kernels take their index).
+SATURATIONS: tuple[str, ...] = ("clip", "scale")
+
+
+@dataclass(frozen=True)
+class LeaderGains:
+    """Leader controller parameters, eq. (10).
+
+    Attributes
+    ----------
+    kp : TTC proportional gain Kp [1/s].
+    ti : TTC integral time constant Ti [s].
+    k : dead-zone shrink gain k [s/m]: d = min(d0, d0 / (k |v*|)).
+    d0 : dead-zone size at rest d0 [m].
+    a_v : weight of |v_z| in the wheel command, eq. (4) [rad/m].
+    a_phi : weight of Δφ_z in the wheel command, eq. (4) [rad/rad] (wheel rad/s per rad/s).
+    k_oac : OAC output gain K_ΔOAC [rad/s], eq. (6).
+    k1_min : minimum TTC weight K1_min, eq. (9).
+    k2_max : maximum OAC weight K2_max, eq. (9).
+    d_ko : OAC activation distance d_kO [m], eq. (9).
+    """
+
+    kp: float = 5.0
+    ti: float = 0.5
+    k: float = 10.0
+    d0: float = 0.05
+    a_v: float = 66.68
+    a_phi: float = 9.33
+    k_oac: float = 7.5
+    k1_min: float = 0.5
+    k2_max: float = 0.7
+    d_ko: float = 0.6
+
+
+@dataclass(frozen=True)
+class FollowerGains:
+    """Followers' controller parameters, eq. (11).
+
+    The paper prints only Kp's schedule, the OAC/VAC gains and the CC
+    weights for the followers; **choice**: the other TTC gains (Ti, k, d0,
+    a_v, a_phi) are the leader's.
+
+    Attributes
+    ----------
+    kp_min, kp_max : scheduled Kp range [1/s]; Kp = kp_max at d_min <= d_c1,
+        kp_min at d_min >= d_c2, linear between (eq. 11).
+    d_c1, d_c2 : Kp schedule distances [m].
+    ti, k, d0, a_v, a_phi : as :class:`LeaderGains`.
+    k_oac : OAC output gain [rad/s].
+    k_vac : VAC output gain K_ΔVAC [rad/s], eq. (7).
+    k1_min, k2_max, k3_max : CC weights, eq. (9).
+    d_ko, d_kv : OAC / VAC activation distances [m].
+    """
+
+    kp_min: float = 2.0
+    kp_max: float = 8.0
+    d_c1: float = 0.225
+    d_c2: float = 0.6
+    ti: float = 0.5
+    k: float = 10.0
+    d0: float = 0.05
+    a_v: float = 66.68
+    a_phi: float = 9.33
+    k_oac: float = 21.0
+    k_vac: float = 27.0
+    k1_min: float = 0.5
+    k2_max: float = 0.8
+    k3_max: float = 0.8
+    d_ko: float = 0.4
+    d_kv: float = 0.6
+
+
+def preset_gains(preset: str, wheel_radius: float, half_track: float) -> dict[str, float]:
+    """The gains a preset sets, for a robot of wheel radius r [m] and half track b [m].
+
+    ``"paper"`` sets none (the dataclass defaults are eq. (10)-(11)); ``"smooth"``
+    sets a_v = 1/r [rad/m] and a_phi = 0.2·b/r.
+    """
+    if preset == "smooth":
+        return {"a_v": 1.0 / wheel_radius, "a_phi": 0.2 * half_track / wheel_radius}
+    if preset == "paper":
+        return {}
+    raise ValueError(f"unknown preset {preset!r} (expected one of {PRESETS})")
+
+
+Values = tuple[tuple[str, float], ...]
+
+
+@dataclass(frozen=True)
+class Cosic2013Config:
+    """The validated ``[control.cosic2013]`` table.
+
+    Attributes
+    ----------
+    preset : the gain preset the defaults start from (:data:`PRESETS`).
+    saturation : ``"clip"`` each wheel to ±ω_max (what a motor driver does)
+        or ``"scale"`` both wheels by one factor (keeps the curvature).
+    heading_ts : the T_s that divides the heading error in eq. (5) [s];
+        None: the control period (the paper's "sampling time").
+    leader, followers : the gains the scenario sets itself, over the preset.
+    """
+
+    preset: str = "paper"
+    saturation: str = "clip"
+    heading_ts: float | None = None
+    leader: Values = ()
+    followers: Values = field(default=())
+
+    def gains(self, wheel_radius: float, half_track: float) -> tuple[LeaderGains, FollowerGains]:
+        """The gains in effect for a robot of wheel radius r and half track b [m]."""
+        base = preset_gains(self.preset, wheel_radius, half_track)
+        return (LeaderGains(**{**base, **dict(self.leader)}),
+                FollowerGains(**{**base, **dict(self.followers)}))
+
+    def as_dict(self) -> dict[str, Any]:
+        """For ``metrics.json``: the preset, the policy and the scenario's own gains."""
+        return {"preset": self.preset, "saturation": self.saturation,
+                "heading_ts": self.heading_ts,
+                "leader": dict(self.leader), "followers": dict(self.followers)}
+
+
+# Gains are all numbers; some must be strictly positive.
+_POSITIVE = {"ti", "k", "d0", "a_v", "a_phi", "d_ko", "d_kv", "d_c2", "kp", "kp_max"}
+_FRACTION = {"k1_min", "k2_max", "k3_max"}
+
+
+def _gain_schema(cls: type) -> dict[str, Checker]:
+    return {f.name: positive if f.name in _POSITIVE else fraction if f.name in _FRACTION
+            else nonneg for f in fields(cls)}
+
+
+def _gains_table(raw: Any, key: str, cls: type) -> Values:
+    if isinstance(raw, dict) and "wheel_speed_max" in raw:
+        robot = "leader" if cls is LeaderGains else "followers[i]"
+        raise Invalid(f"{key}.wheel_speed_max", f"a wheel limit is the robot's, not a gain: "
+                                                f"set {robot}.wheel_speed_max")
+    return tuple(table(raw, key, _gain_schema(cls)).items())
+
+
+def parse_config(raw: Mapping[str, Any], key: str) -> Cosic2013Config:
+    """Validate a ``[control.cosic2013]`` table.
+
+    Raises
+    ------
+    Invalid
+        An unknown key, a wrong type or range (key path from ``key``), or
+        d_c2 <= d_c1, kp_min > kp_max.
+    """
+    top = table(dict(raw), key, {"preset": choice(PRESETS), "saturation": choice(SATURATIONS),
+                                 "heading_ts": positive,
+                                 "leader": lambda v, k: v, "followers": lambda v, k: v})
+    cfg = Cosic2013Config(
+        preset=top.get("preset", Cosic2013Config.preset),
+        saturation=top.get("saturation", Cosic2013Config.saturation),
+        heading_ts=top.get("heading_ts"),
+        leader=_gains_table(top.get("leader", {}), f"{key}.leader", LeaderGains),
+        followers=_gains_table(top.get("followers", {}), f"{key}.followers", FollowerGains),
+    )
+    fg = FollowerGains(**dict(cfg.followers))
+    if fg.d_c2 <= fg.d_c1:
+        raise Invalid(f"{key}.followers.d_c2", f"must be > d_c1 = {fg.d_c1}, got {fg.d_c2}")
+    if fg.kp_min > fg.kp_max:
+        raise Invalid(f"{key}.followers.kp_min",
+                      f"must be <= kp_max = {fg.kp_max}, got {fg.kp_min}")
+    return cfg
