@@ -8,16 +8,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from formation_mj.world.diffdrive import START_KEY, model_dir, robot_xml, scene_xml
 from formation_mj.world.scene import (
-    START_KEY,
     FleetIndex,
     build_scene,
     compile_scene,
     fleet_geometry,
-    model_dir,
     obstacle_names,
-    robot_xml,
-    scene_xml,
 )
 
 NAMES = ("leader", "follower1", "follower2")

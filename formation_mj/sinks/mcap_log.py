@@ -71,6 +71,7 @@ from formation_mj.sinks.mcap_writer import (
     _varint_lengths,
 )
 from formation_mj.sinks.shapes import recording_id, robot_color, scene_shapes
+from formation_mj.world.diffdrive import CHASSIS
 
 
 def controller_channels(signals: Any) -> tuple[tuple[str, str], ...]:
@@ -165,7 +166,7 @@ def _static_scene(prep: Prepared) -> bytes:
     for i, name in enumerate(g.robot_names):
         body = up.entities.add(frame_id=name, id=f"{name}/body", frame_locked=True)
         for geom in shapes.body:
-            rgba = _robot_rgba(i) if geom.name == "chassis" else geom.rgba
+            rgba = _robot_rgba(i) if geom.name == CHASSIS else geom.rgba
             prim = body.cylinders.add() if geom.kind == "cylinder" else body.cubes.add()
             p, q = prim.pose.position, prim.pose.orientation
             p.x, p.y, p.z = (float(v) for v in geom.center)

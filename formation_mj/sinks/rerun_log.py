@@ -62,6 +62,7 @@ from formation_mj.sinks.shapes import (
     scene_shapes,
     yaw_quaternions,
 )
+from formation_mj.world.diffdrive import CHASSIS
 
 APPLICATION_ID = "formation-mj"
 TIMELINE = "sim_time"
@@ -243,7 +244,7 @@ def _log_static(rec: Any, prep: Prepared, r: Record, shapes: SceneShapes) -> Non
         base = f"world/robots/{name}/base"
         for geom in shapes.body:
             rgba = (geom.rgba * 255).round().astype(np.uint8)
-            if geom.name == "chassis":
+            if geom.name == CHASSIS:
                 rgba = np.array(_rgb(i), dtype=np.uint8)
             if geom.kind == "cylinder":
                 arch = rr.Cylinders3D(centers=[geom.center], lengths=[geom.size[1]],

@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from formation_mj.world.diffdrive import BASE, BUMPER, scoped
+
 if TYPE_CHECKING:
     from formation_mj.scenario import Scenario
     from formation_mj.simulation import Prepared
@@ -50,7 +52,8 @@ class VisualGeom:
 
     Attributes
     ----------
-    name : geom name without the robot prefix (``"chassis"``, ``"bumper"`` ...).
+    name : geom name without the robot prefix (:data:`~formation_mj.world.diffdrive.CHASSIS`,
+        :data:`~formation_mj.world.diffdrive.BUMPER` ...).
     kind : ``"cylinder"`` (axis along the geom's local z) or ``"box"``.
     center : (3,) position in the robot frame [m].
     quat_xyzw : (4,) orientation in the robot frame (x, y, z, w).
@@ -118,8 +121,8 @@ def scene_shapes(prep: Prepared) -> SceneShapes:
     data = mujoco.MjData(model)
     data.qpos[:] = 0.0
     mujoco.mj_kinematics(model, data)
-    prefix = f"{g.robot_names[0]}/"
-    base = model.body(f"{prefix}base").id
+    prefix = scoped(g.robot_names[0], "")
+    base = model.body(scoped(g.robot_names[0], BASE)).id
     body: list[VisualGeom] = []
     for gid in range(model.ngeom):
         name = model.geom(gid).name
@@ -127,7 +130,7 @@ def scene_shapes(prep: Prepared) -> SceneShapes:
         if not name.startswith(prefix) or not (b == base or model.body_parentid[b] == base):
             continue
         short = name[len(prefix):]
-        if int(model.geom_group[gid]) != 2 and short != "bumper":
+        if int(model.geom_group[gid]) != 2 and short != BUMPER:
             continue
         gtype = int(model.geom_type[gid])
         size = model.geom_size[gid]

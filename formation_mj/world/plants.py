@@ -36,6 +36,7 @@ from formation_mj.world.contacts import (
     GeometricOverlaps,
     classify_contacts,
 )
+from formation_mj.world.diffdrive import BUMPER, scoped
 from formation_mj.world.geometry import (
     FleetGeometry,
     GridTables,
@@ -526,5 +527,5 @@ def make_plant(
     if kind == "mujoco":
         index = FleetIndex.from_model(model, robot_names, obstacles)
         return MujocoPlant(model, data, index, geometry, control_period)
-    bumper_z = float(data.geom_xpos[model.geom(f"{geometry.robot_names[0]}/bumper").id, 2])
+    bumper_z = float(data.geom_xpos[model.geom(scoped(geometry.robot_names[0], BUMPER)).id, 2])
     return KinematicPlant(geometry, starts, control_period, contact_height=bumper_z)

@@ -34,43 +34,24 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from formation_mj.world.diffdrive import (
+    ACTUATORS,
+    BASE,
+    BUMPER,
+    OBSTACLE_CLASS,
+    POSE_JOINTS,
+    START_KEY,
+    WHEELS,
+    Z_JOINT,
+    robot_xml,
+    scene_xml,
+    scoped,
+)
 from formation_mj.world.geometry import FleetGeometry
-
-ROBOT_FILE = "diffdrive.xml"
-SCENE_FILE = "scene.xml"
-START_KEY = "start"
-"""Name of the keyframe holding the start poses."""
-
-
-def model_dir() -> Path:
-    """Folder that holds ``diffdrive/``.
-
-    Returns
-    -------
-    Path
-        ``formation_mj/models`` when it exists (wheel install: hatchling
-        force-includes the top-level ``models/`` there), else ``<repo>/models``.
-    """
-    package = Path(__file__).resolve().parent.parent
-    packaged = package / "models"
-    if (packaged / "diffdrive").is_dir():
-        return packaged
-    return package.parent / "models"
-
-
-def robot_xml() -> Path:
-    """Path of the robot MJCF, ``diffdrive/diffdrive.xml``."""
-    return model_dir() / "diffdrive" / ROBOT_FILE
-
-
-def scene_xml() -> Path:
-    """Path of the world MJCF, ``diffdrive/scene.xml``."""
-    return model_dir() / "diffdrive" / SCENE_FILE
 
 
 def obstacle_names(n_obstacles: int) -> tuple[str, ...]:
@@ -123,7 +104,7 @@ def _start_qpos(robot: mujoco.MjSpec, starts: np.ndarray) -> np.ndarray:
     is read from a compiled copy of the robot file (obstacles are static).
     """
     rm = robot.compile()
-    adr = [rm.jnt_qposadr[rm.joint(j).id] for j in ("x", "y", "yaw")]
+    adr = [rm.jnt_qposadr[rm.joint(j).id] for j in POSE_JOINTS]
     qpos = np.tile(rm.qpos0, (starts.shape[0], 1))
     qpos[:, adr] = starts
     return qpos.reshape(-1)
@@ -133,7 +114,7 @@ def _start_qpos(robot: mujoco.MjSpec, starts: np.ndarray) -> np.ndarray:
 def default_wheel_friction() -> float:
     """The wheels' sliding friction as the robot MJCF declares it (read from the file)."""
     model = mujoco.MjModel.from_xml_path(str(robot_xml()))
-    return float(model.geom_friction[model.geom("left_wheel").id, 0])
+    return float(model.geom_friction[model.geom(WHEELS[0]).id, 0])
 
 
 @dataclass(frozen=True)
@@ -205,7 +186,7 @@ def build_scene(
     )
     spec = mujoco.MjSpec.from_file(str(scene_xml()))
     # Remove the robot scene.xml includes for standalone viewing.
-    spec.delete(spec.body("base"))
+    spec.delete(spec.body(BASE))
     for actuator in list(spec.actuators):
         spec.delete(actuator)
     for sensor in list(spec.sensors):
@@ -219,16 +200,16 @@ def build_scene(
     for name, limit in zip(names, wmax, strict=True):
         frame = spec.worldbody.add_frame(name=f"{name}/mount")
         spec.attach(robot, frame=frame, prefix=f"{name}/")
-        for side in ("left", "right"):
-            spec.actuator(f"{name}/{side}").ctrlrange = [-float(limit), float(limit)]
+        for act in ACTUATORS:
+            spec.actuator(scoped(name, act)).ctrlrange = [-float(limit), float(limit)]
     if variation is not None:
         for i, name in enumerate(names):
-            for side in ("left", "right"):
-                geom = spec.geom(f"{name}/{side}_wheel")
+            for wheel in WHEELS:
+                geom = spec.geom(scoped(name, wheel))
                 friction = list(geom.friction)
                 friction[0] = float(variation.wheel_friction[i])
                 geom.friction = friction
-            base = spec.body(f"{name}/base")
+            base = spec.body(scoped(name, BASE))
             scale = (base.mass + float(variation.payload_mass[i])) / base.mass
             base.mass = base.mass * scale
             base.inertia = [float(v) * scale for v in base.inertia]
@@ -236,7 +217,7 @@ def build_scene(
     # After attaching: MuJoCo logs an attach conflict when the parent's
     # timestep already differs from the robot file's.
     spec.option.timestep = float(timestep)
-    obstacle_class = spec.find_default("obstacle")
+    obstacle_class = spec.find_default(OBSTACLE_CLASS)
     half_height = 0.5 * float(obstacle_height)
     for name, (cx, cy), radius in zip(obstacle_names(len(radii)), centers, radii, strict=True):
         body = spec.worldbody.add_body(name=name, pos=[float(cx), float(cy), half_height])
@@ -350,25 +331,26 @@ class FleetIndex:
             return model.joint(name).id
 
         qpos_pose = np.array(
-            [[model.jnt_qposadr[jid(f"{r}/{j}")] for j in ("x", "y", "yaw")] for r in robots],
+            [[model.jnt_qposadr[jid(scoped(r, j))] for j in POSE_JOINTS] for r in robots],
             dtype=np.intp,
         ).reshape(-1, 3)
-        qpos_z = np.array([model.jnt_qposadr[jid(f"{r}/z")] for r in robots], dtype=np.intp)
+        qpos_z = np.array([model.jnt_qposadr[jid(scoped(r, Z_JOINT))] for r in robots],
+                          dtype=np.intp)
         qvel_pose = np.array(
-            [[model.jnt_dofadr[jid(f"{r}/{j}")] for j in ("x", "y", "yaw")] for r in robots],
+            [[model.jnt_dofadr[jid(scoped(r, j))] for j in POSE_JOINTS] for r in robots],
             dtype=np.intp,
         ).reshape(-1, 3)
         qvel_wheel = np.array(
-            [[model.jnt_dofadr[jid(f"{r}/{s}_wheel")] for s in ("left", "right")] for r in robots],
+            [[model.jnt_dofadr[jid(scoped(r, w))] for w in WHEELS] for r in robots],
             dtype=np.intp,
         ).reshape(-1, 2)
         actuator = np.array(
-            [[model.actuator(f"{r}/{s}").id for s in ("left", "right")] for r in robots],
+            [[model.actuator(scoped(r, a)).id for a in ACTUATORS] for r in robots],
             dtype=np.intp,
         ).reshape(-1, 2)
         geom_entity = np.full(model.ngeom, -1, dtype=np.intp)
         for i, r in enumerate(robots):
-            geom_entity[model.geom(f"{r}/bumper").id] = i
+            geom_entity[model.geom(scoped(r, BUMPER)).id] = i
         for k, o in enumerate(obstacles):
             geom_entity[model.geom(o).id] = len(robots) + k
         for arr in (qpos_pose, qpos_z, qvel_pose, qvel_wheel, actuator, geom_entity):
@@ -426,23 +408,23 @@ def fleet_geometry(
     footprint = np.empty(n)
     wmax = np.empty(n)
     for i, r in enumerate(robots):
-        radii = [model.geom_size[model.geom(f"{r}/{s}_wheel").id, 0] for s in ("left", "right")]
+        radii = [model.geom_size[model.geom(scoped(r, w)).id, 0] for w in WHEELS]
         if not np.isclose(radii[0], radii[1], rtol=1e-12, atol=0.0):
             raise ValueError(f"{r}: left and right wheel radii differ: {radii}")
         wheel_radius[i] = radii[0]
-        y_left = model.body_pos[model.body(f"{r}/left_wheel").id, 1]
-        y_right = model.body_pos[model.body(f"{r}/right_wheel").id, 1]
+        y_left = model.body_pos[model.body(scoped(r, WHEELS[0])).id, 1]
+        y_right = model.body_pos[model.body(scoped(r, WHEELS[1])).id, 1]
         half_track[i] = 0.5 * (y_left - y_right)
-        footprint[i] = model.geom_size[model.geom(f"{r}/bumper").id, 0]
+        footprint[i] = model.geom_size[model.geom(scoped(r, BUMPER)).id, 0]
         ranges = np.array(
-            [model.actuator_ctrlrange[model.actuator(f"{r}/{s}").id] for s in ("left", "right")]
+            [model.actuator_ctrlrange[model.actuator(scoped(r, a)).id] for a in ACTUATORS]
         )
         if not (np.allclose(ranges[:, 0], -ranges[:, 1]) and np.isclose(*ranges[:, 1])):
             raise ValueError(f"{r}: wheel ctrlranges must be symmetric and equal, got {ranges}")
         wmax[i] = ranges[0, 1]
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)  # at qpos0; the planar joints keep z
-    bumper_z = np.array([data.geom_xpos[model.geom(f"{r}/bumper").id, 2] for r in robots])
+    bumper_z = np.array([data.geom_xpos[model.geom(scoped(r, BUMPER)).id, 2] for r in robots])
     m = len(obstacles)
     centers = np.empty((m, 2))
     obstacle_radii = np.empty(m)
