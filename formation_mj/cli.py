@@ -174,13 +174,53 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    """``formation-mj scenarios``: the scenario library (and the example sweeps)."""
+    from formation_mj.scenario import library
+
+    rows = [(e.name, e.description) for e in library.entries()]
+    width = max((len(n) for n, _ in rows), default=0)
+    print(f"scenarios in {library.library_dir()} (run one by name: formation-mj run NAME)")
+    for name, text in rows:
+        print(f"  {name:<{width}}  {text}")
+    sweeps = library.entries(library.sweeps_dir())
+    if sweeps:
+        print(f"sweeps in {library.sweeps_dir()} (formation-mj sweep NAME)")
+        width = max(len(e.name) for e in sweeps)
+        for e in sweeps:
+            print(f"  {e.name:<{width}}  {e.path.name}")
+    return EXIT_OK
+
+
+def cmd_controllers(args: argparse.Namespace) -> int:
+    """``formation-mj controllers``: every registered controller and where it comes from."""
+    from formation_mj.scenario import registry
+    from formation_mj.scenario.validation import Invalid
+
+    regs = registry.registered()
+    width = max(len(n) for n in regs)
+    for name in registry.names():
+        reg = regs[name]
+        try:
+            text = registry.describe(registry.load(name))
+        except Invalid as exc:
+            text = f"(cannot be loaded: {exc.problem})"
+        default = " [default]" if name == registry.DEFAULT else ""
+        print(f"{name:<{width}}  {text}{default}")
+        print(f"{'':<{width}}  from {reg.origin}: {reg.target}")
+        for other in reg.shadowed:
+            print(f"{'':<{width}}  (also registered by {other}; the built-in wins)")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="formation-mj",
         description="Leader-follower formation control (Cosic et al. 2013) in MuJoCo.")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scenario headlessly and write its outputs")
-    run.add_argument("scenario", help="scenario TOML file")
+    run.add_argument("scenario", help="scenario TOML file, or a library name (formation-mj "
+                     "scenarios)")
     run.add_argument("--out", help="output folder (default runs/<name>)")
     run.add_argument("--plant", choices=PLANTS, help="plant (default: the scenario's, mujoco)")
     run.add_argument("--duration", type=float, help="simulated time [s]")
@@ -202,6 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="re-draw a run's figures from timeseries.parquet")
     plot.add_argument("dir", help="run output folder")
     plot.set_defaults(func=cmd_plot)
+    sub.add_parser("scenarios", help="list the scenario library (run one by name)"
+                   ).set_defaults(func=cmd_scenarios)
+    sub.add_parser("controllers", help="list the registered controllers and where they come "
+                   "from").set_defaults(func=cmd_controllers)
     from formation_mj.tools.check import add_parser as add_check_parser
 
     add_check_parser(sub)

@@ -79,3 +79,63 @@ def test_the_vac_widens_the_gap_in_the_crossing():
     assert on > off + 0.01, (on, off)
     assert without.metrics["robots"]["follower1"]["max_vac_correction_rad_s"] == 0.0
     assert with_vac.metrics["robots"]["follower1"]["max_vac_correction_rad_s"] > 7.0
+
+
+# -- the library by name --------------------------------------------------------------------
+
+
+def test_a_bare_name_is_the_library_scenario_from_any_folder(tmp_path, monkeypatch):
+    from formation_mj.scenario import library
+
+    monkeypatch.chdir(tmp_path)
+    assert library.library_dir() == SCENARIOS
+    for name in ("paper", "paper.toml"):
+        sc = load_scenario(name)
+        assert sc.name == "paper" and sc.source == str(SCENARIOS / "paper.toml")
+    # A file of that name here wins over the library's.
+    (tmp_path / "paper.toml").write_text((SCENARIOS / "crossing.toml").read_text())
+    assert load_scenario("paper.toml").name == "crossing"
+    assert load_scenario("paper").name == "paper"  # no file called "paper" here
+    assert sorted(library.names()) == sorted(p.stem for p in LIBRARY)
+
+
+def test_an_installed_wheel_finds_its_shipped_library(tmp_path):
+    """The wheel force-includes scenarios/ and sweeps/ as formation_mj/scenarios, .../sweeps."""
+    pyproject = tomllib.loads((SCENARIOS.parent / "pyproject.toml").read_text())
+    included = pyproject["tool"]["hatch"]["build"]["targets"]["wheel"]["force-include"]
+    assert included == {"models": "formation_mj/models", "scenarios": "formation_mj/scenarios",
+                        "sweeps": "formation_mj/sweeps"}
+    from formation_mj.scenario import library
+
+    (tmp_path / "lib").mkdir()
+    (tmp_path / "lib" / "mine.toml").write_text('name = "mine"\ndescription = "one line"\n')
+    assert library.resolve("mine", tmp_path / "lib") == tmp_path / "lib" / "mine.toml"
+    assert library.resolve("other", tmp_path / "lib").name == "other"
+    assert [(e.name, e.description) for e in library.entries(tmp_path / "lib")] == [
+        ("mine", "one line")]
+
+
+def test_the_scenarios_command_lists_every_scenario_with_its_description(capsys):
+    from formation_mj.cli import main
+
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    for path in LIBRARY:
+        sc = load_scenario(path)
+        assert f"  {path.stem}" in out and sc.description.splitlines()[0] in out
+    assert "paper-gains" in out
+
+
+def test_a_missing_bare_name_lists_the_library(capsys):
+    from formation_mj.cli import main
+
+    assert main(["run", "papr"]) == 2
+    err = capsys.readouterr().err
+    assert "papr: cannot read file" in err and "nor a library scenario: corridor" in err
+
+
+def test_check_takes_library_names():
+    from formation_mj.tools.check import discover
+
+    found = discover(["paper", "corridor"])
+    assert [sc.name for sc, _ in found] == ["paper", "corridor"]

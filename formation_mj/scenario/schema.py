@@ -19,6 +19,7 @@ robots overlapping at the start, no collision-free path) are done by
 
 from __future__ import annotations
 
+import stat
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -27,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.scenario import registry
+from formation_mj.scenario import library, registry
 from formation_mj.scenario.expect import Expectations, parse_expect
 from formation_mj.scenario.params import (
     FOLLOWER_WHEEL_SPEED_MAX,
@@ -383,7 +384,15 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
 
 
 def parse_value(text: str) -> Any:
-    """Parse a ``--set`` value as a TOML value; bare words become strings."""
+    """Parse a ``--set`` value as a TOML value; bare words become strings.
+
+    Raises
+    ------
+    ScenarioError
+        A value nested deeper than :data:`MAX_NESTING`.
+    """
+    if nesting_depth(text) > MAX_NESTING:
+        raise ScenarioError("--set", "", f"value nested more than {MAX_NESTING} levels deep")
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -452,7 +461,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
 
 def load_scenario(path: str | Path, plant: str | None = None,
                   overrides: Mapping[str, Any] | None = None) -> Scenario:
-    """Read and validate a scenario file.
+    """Read and validate a scenario file (or library scenario, by name).
 
     Raises
     ------
@@ -460,15 +469,90 @@ def load_scenario(path: str | Path, plant: str | None = None,
         On a missing/unreadable file, TOML syntax errors (with line and
         column) and every schema violation.
     """
-    p = Path(path)
+    p = library.resolve(path)
+    text = read_text_file(p, library.names() if len(p.parts) == 1 else ())
+    return parse_scenario(parse_toml(text, str(p)), str(p), plant=plant, overrides=overrides)
+
+
+#: The largest input file read [bytes]; a scenario is a few kB.
+MAX_FILE_BYTES = 1 << 20
+
+
+def read_text_file(p: Path, names: Sequence[str] = ()) -> str:
+    """The UTF-8 text of a regular file of at most :data:`MAX_FILE_BYTES`.
+
+    A FIFO, a device (``/dev/zero``), a folder or a huge file is refused
+    without reading it; ``names`` (library scenarios) are suggested when a
+    bare name is not found.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file and the problem.
+    """
     try:
-        text = p.read_text(encoding="utf-8")
+        st = p.stat()
+    except OSError as exc:
+        hint = ""
+        if names:
+            hint = f" (nor a library scenario: {', '.join(names)}; see `formation-mj scenarios`)"
+        raise ScenarioError(str(p), "", f"cannot read file: {exc.strerror}{hint}") from None
+    if not stat.S_ISREG(st.st_mode):
+        what = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise ScenarioError(str(p), "", f"cannot read file: {what}")
+    if st.st_size > MAX_FILE_BYTES:
+        raise ScenarioError(str(p), "", f"file too large ({st.st_size} bytes; at most "
+                                        f"{MAX_FILE_BYTES})")
+    try:
+        with open(p, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ScenarioError(str(p), "", f"cannot read file: {exc.strerror}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ScenarioError(str(p), "", f"file too large (more than {MAX_FILE_BYTES} bytes)")
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError:
         raise ScenarioError(str(p), "", "not a UTF-8 text file") from None
+
+
+#: Deepest nesting of arrays and tables accepted in an input file.
+MAX_NESTING = 32
+
+
+def nesting_depth(text: str) -> int:
+    """The deepest nesting of TOML arrays and inline tables in ``text`` (strings and
+    comments skipped): a bound checked before the recursive parser sees the text."""
+    depth = deepest = 0
+    i, n = 0, len(text)
+    while i < n:
+        ch = text[i]
+        if ch == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif ch in "\"'":
+            quote = text[i:i + 3] if text[i:i + 3] in ('"""', "'''") else ch
+            i += len(quote)
+            while i < n and text[i:i + len(quote)] != quote:
+                i += 2 if (text[i] == "\\" and quote[0] == '"') else 1
+            i += len(quote) - 1
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+        i += 1
+    return deepest
+
+
+def parse_toml(text: str, source: str) -> dict[str, Any]:
+    """``tomllib.loads`` with errors (syntax, absurd nesting) as one-line ScenarioErrors."""
+    if nesting_depth(text) > MAX_NESTING:
+        raise ScenarioError(source, "", f"arrays or tables nested more than {MAX_NESTING} "
+                                        f"levels deep")
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(p), "", f"TOML syntax error: {exc}") from None
-    return parse_scenario(raw, str(p), plant=plant, overrides=overrides)
+        raise ScenarioError(source, "", f"TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(source, "", "nested too deeply") from None

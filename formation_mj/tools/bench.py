@@ -259,6 +259,37 @@ def peak_rss_mb(n: int, duration: float) -> float:
     return int(res.stdout.strip().splitlines()[-1]) / 1024.0
 
 
+def controllers(paper: Scenario, bare: float, reps: int) -> list[dict[str, Any]]:
+    """The paper scenario's closed loop with every registered controller.
+
+    Per controller: ``closed_loop_s`` (median of ``reps``), ``over_bare`` (to
+    the same scenario's bare physics) and ``controller_us_per_step``
+    (everything in the loop but ``plant.step``, metrics excluded), or the
+    ``error`` that stopped it (a controller that cannot be loaded or run).
+    """
+    from formation_mj.scenario import ScenarioError, registry
+
+    out = []
+    for name in registry.names():
+        try:
+            sc = parse_scenario_like(paper, {"control.controller": name})
+            closed_loop(sc)  # its first run: a plug-in's imports and compilation
+            runs = [closed_loop(sc) for _ in range(reps)]
+        except ScenarioError as exc:
+            out.append({"controller": name, "error": str(exc)})
+            continue
+        loop = statistics.median(r[0] for r in runs)
+        ctrl = statistics.median(r[0] - r[1] - r[2] for r in runs)
+        out.append({"controller": name, "closed_loop_s": loop, "over_bare": loop / bare,
+                    "controller_us_per_step": ctrl / sc.n_steps * 1e6})
+    return out
+
+
+def parse_scenario_like(sc: Scenario, overrides: dict[str, Any]) -> Scenario:
+    """``sc`` read again from its file with ``overrides`` on top of its duration."""
+    return load_scenario(sc.source, overrides={"duration": sc.duration, **overrides})
+
+
 def run_bench(quick: bool) -> dict[str, Any]:
     paper = load_scenario(_paper_path())
     if quick:
@@ -293,6 +324,7 @@ def run_bench(quick: bool) -> dict[str, Any]:
     }
     result.update(fuzzy_numbers(n_inputs=1000 if quick else 10_000, batch=100,
                                 n_sk=50 if quick else 300))
+    result["controllers"] = controllers(paper, bare, reps)
     ns = (3, 10) if quick else (3, 10, 30, 100)
     result["scaling"] = scaling(ns, duration=4.0 if quick else 20.0, reps=1 if quick else 3)
     result["peak_rss_mb"] = peak_rss_mb(10 if quick else 100, 5.0 if quick else 60.0)
@@ -339,6 +371,12 @@ def print_table(r: dict[str, Any]) -> None:
         t.add_row(f"scaling N={s['n_robots']}: ratio, ctrl us/step",
                   f"{s['ratio']:.2f}, {s['controller_us_per_step']:.0f}",
                   "<= 2.5 at 100" if s["n_robots"] == 100 else "")
+    for c in r["controllers"]:
+        if "error" in c:
+            t.add_row(f"controller {c['controller']}", "error", c["error"][:40])
+            continue
+        t.add_row(f"controller {c['controller']}: over bare, us/step",
+                  f"{c['over_bare']:.2f}, {c['controller_us_per_step']:.0f}", "")
     Console().print(t)
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from formation_mj.scenario import Scenario, ScenarioError, load_scenario
+from formation_mj.scenario import Scenario, ScenarioError, library, load_scenario
 from formation_mj.tools.expectations import (
     REPORT_HEADER,
     Outcome,
@@ -146,7 +146,7 @@ def discover(paths: Iterable[str | Path], overrides: Mapping[str, Any] | None = 
     out: list[tuple[Scenario, tuple[str, ...]]] = []
     seen: dict[Path, str] = {}
     for arg in paths:
-        p = Path(arg)
+        p = library.resolve(arg)
         if p.is_dir():
             files = sorted(f for f in p.rglob("*.toml") if f.is_file())
             found = [f for f in files if _has_expect(f)]

@@ -72,7 +72,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from formation_mj.scenario import ScenarioError, parse_scenario
+from formation_mj.scenario import ScenarioError, library, parse_scenario
 from formation_mj.tools.outputs import atomic_write, fsync_dir
 from formation_mj.tools.signals import StopFlag
 from formation_mj.tools.sweep_spec import (
@@ -546,7 +546,7 @@ def _write_results(out: Path, table: Any) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``formation-mj sweep``: see the module docstring."""
-    sweep = load_sweep(args.sweep)
+    sweep = load_sweep(library.resolve(args.sweep, library.sweeps_dir()))
     if args.workers is not None and args.workers < 1:
         raise ScenarioError("--workers", "", f"must be >= 1, got {args.workers}")
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.sweep).stem}"

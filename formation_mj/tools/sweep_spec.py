@@ -14,13 +14,13 @@ import itertools
 import json
 import math
 import os
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from formation_mj.scenario import PLANTS, ScenarioError, parse_scenario
+from formation_mj.scenario.schema import parse_toml, read_text_file
 
 #: Bumped when the meaning of a part file changes (it is part of the run key).
 PART_FORMAT = 1
@@ -184,14 +184,7 @@ def load_sweep(path: str | Path) -> Sweep:
     """
     p = Path(path)
     src = str(p)
-    try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ScenarioError(src, "", f"cannot read file: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(src, "", "not a UTF-8 text file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(src, "", f"TOML syntax error: {exc}") from None
+    raw = parse_toml(read_text_file(p), src)
     for k in raw:
         if k not in SWEEP_KEYS:
             raise ScenarioError(src, k, f"unknown key (known keys: {', '.join(SWEEP_KEYS)})")
@@ -202,13 +195,9 @@ def load_sweep(path: str | Path) -> Sweep:
                             f"{_type_name(raw['scenario'])} {raw['scenario']!r}")
     scenario_path = Path(os.path.normpath(p.parent / raw["scenario"]))
     try:
-        text = scenario_path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(src, "scenario", f"cannot read {scenario_path}: "
-                            f"{exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(src, "scenario", f"{scenario_path} is not a UTF-8 text "
-                            f"file") from None
+        text = read_text_file(scenario_path)
+    except ScenarioError as exc:
+        raise ScenarioError(src, "scenario", f"{scenario_path}: {exc.problem}") from None
 
     plants = raw.get("plants", ["mujoco"])
     if (not isinstance(plants, list) or not plants
@@ -277,11 +266,7 @@ def load_sweep(path: str | Path) -> Sweep:
 
 def _check_against_scenario(sweep: Sweep) -> None:
     """The scenario parses with [set] on every plant; every grid key has a valid value."""
-    try:
-        raw = tomllib.loads(sweep.scenario_text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(sweep.scenario_path), "",
-                            f"TOML syntax error: {exc}") from None
+    raw = parse_toml(sweep.scenario_text, str(sweep.scenario_path))
     src = str(sweep.scenario_path)
     parse_scenario(raw, src)  # the scenario itself: its own file and key in the message
     fixed = dict(sweep.fixed)
