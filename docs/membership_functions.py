@@ -22,14 +22,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from formation_mj.control.cosic2013.fuzzy import (
+from formation_mj.control.cosic2013.fuzzy import ObstacleFuzzy, VehicleFuzzy
+from formation_mj.control.cosic2013.fuzzy_design import (
     BEARING_LABELS,
     DISTANCE_LABEL,
     OUTPUT_LABELS,
     VELOCITY_LABELS,
     FuzzyDesign,
-    ObstacleFuzzy,
-    VehicleFuzzy,
     trapezoid_membership,
 )
 

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from formation_mj.world.geometry import GridTables, ObstacleIndex, nearest_by_gap
+from formation_mj.world.geometry import GridTables, ObstacleIndex, nearest_by_gap, plain
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,21 @@ class SwitchTables(NamedTuple):
     enabled: bool
     last_blocked: np.ndarray
     state: np.ndarray
+
+
+@njit(cache=True)
+def switch_tables(t: tuple) -> SwitchTables:
+    """:class:`SwitchTables` from its plain tuple (:func:`~formation_mj.world.geometry.plain`)."""
+    return SwitchTables(t[0], t[1], t[2], t[3], t[4], t[5], GridTables(*t[6]), t[7], t[8],
+                        t[9], t[10], t[11], t[12], t[13], t[14])
+
+
+@njit(cache=True)
+def _switch_update_plain(leader_x: float, leader_y: float, leader_phi: float, s: float,
+                         sigma_ref: float, leader_clearance: float, sw: tuple,
+                         p_out: np.ndarray, q_out: np.ndarray) -> bool:
+    return switch_update(leader_x, leader_y, leader_phi, s, sigma_ref, leader_clearance,
+                         switch_tables(sw), p_out, q_out)
 
 
 #: The slots of :attr:`SwitchTables.state`.
@@ -244,10 +259,10 @@ class FormationSwitch:
             blocked, and the per-slot check is skipped (same result).
         """
         p, q = np.empty_like(self.p_form), np.empty_like(self.q_form)
-        switched = switch_update(
+        switched = _switch_update_plain(
             float(leader_xy[0]), float(leader_xy[1]), float(leader_phi), float(s),
             float(sigma_ref), -np.inf if leader_clearance is None else float(leader_clearance),
-            self.tables, p, q)
+            plain(self.tables), p, q)
         return SwitchState(p, q, self.lam, self.mode, switched)
 
     @property

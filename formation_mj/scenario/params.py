@@ -124,7 +124,7 @@ class RobotVariation:
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    """``[noise]``: uncertainty, drawn from the scenario's seed (issue 6).
+    """``[noise]``: uncertainty, drawn from the scenario's seed.
 
     The paper: "due to uncertainties and measurement noise, tracking is
     never perfect". All defaults are zero / the model's own values, so a

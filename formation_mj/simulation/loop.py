@@ -34,7 +34,7 @@ from formation_mj.simulation.noise import SensorActuatorNoise
 from formation_mj.simulation.prepare import Prepared, prepare, streams
 from formation_mj.simulation.record import Record, record_step
 from formation_mj.world.contacts import ContactSamples, concat_samples, merge_events
-from formation_mj.world.geometry import ObstacleIndex
+from formation_mj.world.geometry import ObstacleIndex, plain
 from formation_mj.world.plants import PhysicsError
 
 __all__ = ["Prepared", "Record", "StepObserver", "contact_events", "prepare", "setup_of",
@@ -99,9 +99,9 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     obs = Observation(0, 0.0, pose, plant.wheel_speeds())
     noise = SensorActuatorNoise.from_scenario(sc, streams(sc.seed)[1])
     # The recorded formation slots follow the leader's true path.
-    truth_path = LeaderPath(pose[0], capacity=steps + 1).state
+    truth_path = plain(LeaderPath(pose[0], capacity=steps + 1).state)
     p_form, q_form = setup.p, setup.q
-    obstacles = ObstacleIndex(g.obstacle_centers, g.obstacle_radii).tables
+    obstacles = ObstacleIndex(g.obstacle_centers, g.obstacle_radii).plain_tables
     wmax, fp = g.wheel_speed_max, g.footprint_radius
     scratch = np.empty((3, n))
     samples: list[ContactSamples] = []

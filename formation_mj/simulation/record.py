@@ -112,8 +112,8 @@ class Record:
 @njit(cache=True)
 def record_step(k: int, t: float, truth: np.ndarray, wheels: np.ndarray, cmd: np.ndarray,
                 sat_ctrl: np.ndarray, ref: np.ndarray, signals: np.ndarray, mode: np.ndarray,
-                wmax: np.ndarray, footprint: np.ndarray, obstacles: GridTables,
-                path: PathState, p_form: np.ndarray, q_form: np.ndarray, scratch: np.ndarray,
+                wmax: np.ndarray, footprint: np.ndarray, plain_obstacles: tuple,
+                plain_path: tuple, p_form: np.ndarray, q_form: np.ndarray, scratch: np.ndarray,
                 times: np.ndarray, table: np.ndarray, saturated: np.ndarray,
                 modes: np.ndarray) -> int:
     """Check and limit a step's commands and write row ``k`` of the record.
@@ -124,13 +124,17 @@ def record_step(k: int, t: float, truth: np.ndarray, wheels: np.ndarray, cmd: np
     from the true poses ``truth`` (n, 3): the tracking error against ``ref``
     (n, 3) [m], the gaps of eqs. (6)-(7) with ``footprint`` (n,) [m], and
     the formation slots (p_form, q_form) of eq. (2) on the leader's true
-    path ``path`` (appended in place). ``scratch`` is (7, n).
+    path (appended in place). The obstacles' :class:`GridTables` and the
+    path's :class:`PathState` come as plain tuples
+    (:func:`~formation_mj.world.geometry.plain`). ``scratch`` is (3, n).
 
     Returns
     -------
     -1 when every command is finite (the row is written), else the index of
     the first robot with a non-finite command (nothing is written).
     """
+    obstacles = GridTables(*plain_obstacles)
+    path = PathState(*plain_path)
     n = truth.shape[0]
     for i in range(n):
         if not (np.isfinite(cmd[i, 0]) and np.isfinite(cmd[i, 1])):

@@ -8,7 +8,7 @@ only holds the values and never imports mujoco, so the controllers can use it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit, vectorize
@@ -93,6 +93,21 @@ class FleetGeometry:
 # as the best gap is strictly below that bound. Ties go to the lower index, as
 # an argmin over all points would. Building is O(m), a query O(1) on average
 # for points spread over the plane (the controllers' case), O(m) at worst.
+
+def plain(bundle: Any) -> Any:
+    """A bundle of kernel arguments (``NamedTuple``s, nested) as plain tuples of the same arrays.
+
+    Inside compiled code the kernels work on named bundles. From Python they
+    are called with plain tuples: numba types a plain tuple of arrays in the
+    C fast path of its dispatcher, a ``NamedTuple`` through its Python
+    ``typeof``, about 1-3 µs per field on every call. A kernel called from
+    Python rebuilds the names on entry (``GridTables(*t)``, free once compiled).
+    The arrays are the same objects, so in-place updates are shared.
+    """
+    if isinstance(bundle, tuple):
+        return tuple(plain(v) for v in bundle)
+    return bundle
+
 
 class GridTables(NamedTuple):
     """The uniform grid of :func:`grid_tables` over m circles, for :func:`nearest_by_gap`.
@@ -228,7 +243,8 @@ def nearest_by_gap(tables: GridTables, px: float, py: float, skip: int = -1,
 
 
 @njit(cache=True)
-def _nearest_batch(tables: GridTables, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _nearest_batch(plain_tables: tuple, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    tables = GridTables(*plain_tables)
     n = xy.shape[0]
     gap = np.empty(n)
     idx = np.empty(n, np.int64)
@@ -256,6 +272,8 @@ class ObstacleIndex:
         self.tables: GridTables = grid_tables(
             self.centres[:, 0].copy(), self.centres[:, 1].copy(), self.radii,
             len(self.radii) <= brute_limit)
+        #: :attr:`tables` as plain tuples, for kernels called from Python (:func:`plain`).
+        self.plain_tables = plain(self.tables)
 
     def nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Smallest centre distance minus radius (p,) [m] and its obstacle index (p,).
@@ -263,7 +281,7 @@ class ObstacleIndex:
         (inf, -1) for every point when there are no obstacles.
         """
         xy = np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(-1, 2))
-        return _nearest_batch(self.tables, xy)
+        return _nearest_batch(self.plain_tables, xy)
 
     def blocked(self, xy: np.ndarray, clearance: np.ndarray) -> np.ndarray:
         """True where a point (p, 2) lies within clearance (p,) of an obstacle surface."""

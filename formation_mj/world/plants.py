@@ -123,9 +123,14 @@ def _gather_poses(qpos: np.ndarray, index: np.ndarray, out: np.ndarray) -> None:
 
 @njit(cache=True)
 def _safe_periods(qpos: np.ndarray, qvel: np.ndarray, qpos_pose: np.ndarray,
-                  qvel_xy: np.ndarray, footprint: np.ndarray, obstacles: GridTables,
+                  qvel_xy: np.ndarray, footprint: np.ndarray, plain_obstacles: tuple,
                   accel: float, period: float, slack: float) -> int:
-    """:meth:`MujocoPlant._safe_periods` on the raw arrays (see there); ``slack`` [m]."""
+    """:meth:`MujocoPlant._safe_periods` on the raw arrays (see there); ``slack`` [m].
+
+    ``plain_obstacles``: the obstacles' :class:`GridTables` as a plain tuple
+    (:func:`~formation_mj.world.geometry.plain`).
+    """
+    obstacles = GridTables(*plain_obstacles)
     n = qpos_pose.shape[0]
     x, y, speed = np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
@@ -278,7 +283,7 @@ class MujocoPlant:
         """
         d = self.data
         return _safe_periods(d.qpos, d.qvel, self._qpos_pose, self._qvel_xy,
-                             self.geometry.footprint_radius, self._obstacles.tables,
+                             self.geometry.footprint_radius, self._obstacles.plain_tables,
                              self.accel_bound, self.control_period, 1e-3)
 
     def step(self, wheel_cmd: np.ndarray) -> None:

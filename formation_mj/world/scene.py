@@ -119,7 +119,7 @@ def default_wheel_friction() -> float:
 
 @dataclass(frozen=True)
 class PhysicalVariation:
-    """Per-robot physical variation the MuJoCo plant applies (issue 6 ``[noise]``).
+    """Per-robot physical variation the MuJoCo plant applies (``[noise]``).
 
     Attributes
     ----------

@@ -25,13 +25,14 @@ from formation_mj.control.cosic2013.fuzzy import ObstacleFuzzy, VehicleFuzzy
 from formation_mj.control.cosic2013.params import Cosic2013Config, parse_config
 from formation_mj.control.cosic2013.step import (
     SIGNALS,
+    Bundles,
     Fuzzy,
     Gains,
     KpSchedule,
     LeaderReference,
     Output,
     State,
-    control_step,
+    step_plain,
 )
 from formation_mj.control.interface import (
     ControlSetup,
@@ -42,7 +43,7 @@ from formation_mj.control.interface import (
 )
 from formation_mj.control.references import LeaderPath
 from formation_mj.control.switching import FormationSwitch
-from formation_mj.world.geometry import ObstacleIndex
+from formation_mj.world.geometry import ObstacleIndex, plain
 
 
 class Cosic2013:
@@ -81,14 +82,16 @@ class Cosic2013:
         n, nf = setup.n_robots, setup.n_robots - 1
         h = setup.control_period
         rows = {name: np.empty(n) for name in Gains._fields}
+        # The leader has no VAC (paper §4): K_VAC = K3_max = 0, any d_kV.
+        no_vac = {"k_vac": 0.0, "k3_max": 0.0, "d_kv": 1.0}
         for i in range(n):
             leader, followers = cfg.gains(float(g.wheel_radius[i]), float(g.half_track[i]))
             own = leader if i == 0 else followers
-            for name in ("ti", "k", "d0", "a_v", "a_phi", "k_oac", "k1_min", "k2_max", "d_ko"):
-                rows[name][i] = getattr(own, name)
-            rows["k_vac"][i] = 0.0 if i == 0 else followers.k_vac
-            rows["k3_max"][i] = 0.0 if i == 0 else followers.k3_max
-            rows["d_kv"][i] = 1.0 if i == 0 else followers.d_kv
+            for name, row in rows.items():
+                if i == 0 and name in no_vac:
+                    row[i] = no_vac[name]
+                elif hasattr(own, name):
+                    row[i] = getattr(own, name)
         rows["ts"][:] = h if cfg.heading_ts is None else cfg.heading_ts
         rows["wmax"][:] = g.wheel_speed_max
         rows["footprint"][:] = g.footprint_radius
@@ -119,16 +122,17 @@ class Cosic2013:
         self._state = State(np.zeros((n, 2)), np.full(n, leader.kp), start.copy(),
                             np.zeros((nf + 1, 2)), np.empty((7, n)))
         self._h = h
-        self._out: Output | None = None
+        self._args: tuple | None = None
         self._out_of: StepOutput | None = None
 
     def step(self, obs: Observation, out: StepOutput) -> str | None:
         """One compiled call for every robot; the new target mode on a switch."""
-        if out is not self._out_of:
+        if out is not self._out_of:  # the loop reuses one StepOutput: bundle it once
             self._out_of = out
-            self._out = Output(out.cmd, out.saturated, out.reference, out.signals, out.mode)
-        if control_step(obs.k, self._h, obs.pose, self._lead, self._path.state,
-                        self._switch_tables, self._obstacles, self._fuzzy, self._gains,
-                        self._kp_schedule, self._policy, self._state, self._out):
+            self._args = plain(Bundles(
+                self._lead, self._path.state, self._switch_tables, self._obstacles,
+                self._fuzzy, self._gains, self._kp_schedule, self._policy, self._state,
+                Output(out.cmd, out.saturated, out.reference, out.signals, out.mode)))
+        if step_plain(obs.k, self._h, obs.pose, self._args):
             return self._switch.mode
         return None

@@ -359,6 +359,12 @@ def mamdani_batch(tables: MamdaniTables, x: NDArray[np.float64]) -> NDArray[np.f
     return out
 
 
+@numba.njit(cache=True)
+def _mamdani_batch_plain(plain_tables: tuple, x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`mamdani_batch` called with the tables as a plain tuple (fast from Python)."""
+    return mamdani_batch(MamdaniTables(*plain_tables), x)
+
+
 def _frozen(arr: ArrayLike, dtype: type) -> NDArray[Any]:
     """A read-only C-contiguous copy."""
     out = np.array(arr, dtype=dtype, order="C", copy=True)
@@ -529,6 +535,7 @@ class _BatchedMamdani:
             *_input_tables(antecedents, rule_sets, outputs),
             *_output_tables(design),
         )
+        self._plain = tuple(self._tables)
 
     @property
     def tables(self) -> MamdaniTables:
@@ -549,7 +556,7 @@ class _BatchedMamdani:
                 break
         n = arrays[0].size
         x = np.array(arrays).reshape(len(arrays), n)
-        return mamdani_batch(self._tables, x).reshape(shape)
+        return _mamdani_batch_plain(self._plain, x).reshape(shape)
 
 
 class ObstacleFuzzy(_BatchedMamdani):

@@ -47,6 +47,11 @@ PRESETS: tuple[str, ...] = ("paper", "smooth")
 SATURATIONS: tuple[str, ...] = ("clip", "scale")
 
 
+def gain(default: float, check: Checker) -> Any:
+    """A gain field: its default and, next to it, the checker of its scenario key."""
+    return field(default=default, metadata={"check": check})
+
+
 @dataclass(frozen=True)
 class LeaderGains:
     """Leader controller parameters, eq. (10).
@@ -65,16 +70,16 @@ class LeaderGains:
     d_ko : OAC activation distance d_kO [m], eq. (9).
     """
 
-    kp: float = 5.0
-    ti: float = 0.5
-    k: float = 10.0
-    d0: float = 0.05
-    a_v: float = 66.68
-    a_phi: float = 9.33
-    k_oac: float = 7.5
-    k1_min: float = 0.5
-    k2_max: float = 0.7
-    d_ko: float = 0.6
+    kp: float = gain(5.0, positive)
+    ti: float = gain(0.5, positive)
+    k: float = gain(10.0, positive)
+    d0: float = gain(0.05, positive)
+    a_v: float = gain(66.68, positive)
+    a_phi: float = gain(9.33, positive)
+    k_oac: float = gain(7.5, nonneg)
+    k1_min: float = gain(0.5, fraction)
+    k2_max: float = gain(0.7, fraction)
+    d_ko: float = gain(0.6, positive)
 
 
 @dataclass(frozen=True)
@@ -97,22 +102,22 @@ class FollowerGains:
     d_ko, d_kv : OAC / VAC activation distances [m].
     """
 
-    kp_min: float = 2.0
-    kp_max: float = 8.0
-    d_c1: float = 0.225
-    d_c2: float = 0.6
-    ti: float = 0.5
-    k: float = 10.0
-    d0: float = 0.05
-    a_v: float = 66.68
-    a_phi: float = 9.33
-    k_oac: float = 21.0
-    k_vac: float = 27.0
-    k1_min: float = 0.5
-    k2_max: float = 0.8
-    k3_max: float = 0.8
-    d_ko: float = 0.4
-    d_kv: float = 0.6
+    kp_min: float = gain(2.0, nonneg)
+    kp_max: float = gain(8.0, positive)
+    d_c1: float = gain(0.225, nonneg)
+    d_c2: float = gain(0.6, positive)
+    ti: float = gain(0.5, positive)
+    k: float = gain(10.0, positive)
+    d0: float = gain(0.05, positive)
+    a_v: float = gain(66.68, positive)
+    a_phi: float = gain(9.33, positive)
+    k_oac: float = gain(21.0, nonneg)
+    k_vac: float = gain(27.0, nonneg)
+    k1_min: float = gain(0.5, fraction)
+    k2_max: float = gain(0.8, fraction)
+    k3_max: float = gain(0.8, fraction)
+    d_ko: float = gain(0.4, positive)
+    d_kv: float = gain(0.6, positive)
 
 
 def preset_gains(preset: str, wheel_radius: float, half_track: float) -> dict[str, float]:
@@ -164,14 +169,8 @@ class Cosic2013Config:
                 "leader": dict(self.leader), "followers": dict(self.followers)}
 
 
-# Gains are all numbers; some must be strictly positive.
-_POSITIVE = {"ti", "k", "d0", "a_v", "a_phi", "d_ko", "d_kv", "d_c2", "kp", "kp_max"}
-_FRACTION = {"k1_min", "k2_max", "k3_max"}
-
-
 def _gain_schema(cls: type) -> dict[str, Checker]:
-    return {f.name: positive if f.name in _POSITIVE else fraction if f.name in _FRACTION
-            else nonneg for f in fields(cls)}
+    return {f.name: f.metadata["check"] for f in fields(cls)}
 
 
 def _gains_table(raw: Any, key: str, cls: type) -> Values:

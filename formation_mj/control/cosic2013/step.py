@@ -38,7 +38,7 @@ from formation_mj.control.cosic2013.ttc import integrate_one, scheduled_kp_one, 
 from formation_mj.control.interface import Signal
 from formation_mj.control.neighbours import nearest_obstacles_into, nearest_robots_into
 from formation_mj.control.references import PathState, path_append_state, slot_pose_state
-from formation_mj.control.switching import SwitchTables, blend, switch_update
+from formation_mj.control.switching import SwitchTables, blend, switch_tables, switch_update
 from formation_mj.world.geometry import GridTables
 
 #: The per-robot signals the step writes, in the order of ``out.signals``' rows.
@@ -151,6 +151,36 @@ class Output(NamedTuple):
     reference: np.ndarray
     signals: np.ndarray
     mode: np.ndarray
+
+
+class Bundles(NamedTuple):
+    """Every argument of :func:`control_step` but the step, period and poses."""
+
+    lead: LeaderReference
+    path: PathState
+    switch: SwitchTables
+    obstacles: GridTables
+    fuzzy: Fuzzy
+    gains: Gains
+    kp_schedule: KpSchedule
+    policy: int
+    state: State
+    out: Output
+
+
+@njit(cache=True)
+def step_plain(k: int, h: float, meas: np.ndarray, b: tuple) -> bool:
+    """:func:`control_step` with the bundles as plain tuples (``plain(Bundles(...))``).
+
+    What the controller calls from Python each step: numba types plain tuples
+    of arrays in its dispatcher's fast path (:func:`~formation_mj.world.geometry.plain`);
+    the names are rebuilt here, at no cost once compiled.
+    """
+    f = b[4]
+    return control_step(k, h, meas, LeaderReference(*b[0]), PathState(*b[1]),
+                        switch_tables(b[2]), GridTables(*b[3]),
+                        Fuzzy(MamdaniTables(*f[0]), MamdaniTables(*f[1]), MamdaniTables(*f[2])),
+                        Gains(*b[5]), KpSchedule(*b[6]), b[7], State(*b[8]), Output(*b[9]))
 
 
 @njit(cache=True)
