@@ -38,6 +38,7 @@ GROUP = "formation_mj.controllers"
 #: Controllers shipped with formation-mj: (name, "module:attribute").
 BUILTIN: tuple[tuple[str, str], ...] = (
     ("cosic2013", "formation_mj.control.cosic2013.controller:Cosic2013"),
+    ("orca", "formation_mj.control.orca:Orca"),
 )
 #: The controller of a scenario that names none.
 DEFAULT = "cosic2013"
