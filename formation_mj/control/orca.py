@@ -488,16 +488,20 @@ class Orca:
         n = meas.shape[0]
         if self._cfg.avoidance:
             sim = self._sim
-            pos, v_meas, pref = meas[:, :2].tolist(), self._vel.tolist(), self._pref.tolist()
-            for i in range(n):
-                sim.set_agent_position(i, pos[i])
-                sim.set_agent_velocity(i, v_meas[i])
-                sim.set_agent_pref_velocity(i, pref[i])
+            # pyrvo takes one agent per call: lists of Python floats, bound methods.
+            set_p, set_v, set_pref = (sim.set_agent_position, sim.set_agent_velocity,
+                                      sim.set_agent_pref_velocity)
+            for i, (p, v, w) in enumerate(zip(meas[:, :2].tolist(), self._vel.tolist(),
+                                              self._pref.tolist(), strict=True)):
+                set_p(i, p)
+                set_v(i, v)
+                set_pref(i, w)
             sim.do_step()
-            for i in range(n):
-                u[i] = sim.get_agent_velocity(i).to_tuple()
-                sig[_NBR, i] = sim.get_agent_num_agent_neighbors(i)
-                sig[_OBS, i] = sim.get_agent_num_obstacle_neighbors(i)
+            agents = range(n)
+            get_v = sim.get_agent_velocity
+            u[:] = [get_v(i).to_tuple() for i in agents]
+            sig[_NBR] = [sim.get_agent_num_agent_neighbors(i) for i in agents]
+            sig[_OBS] = [sim.get_agent_num_obstacle_neighbors(i) for i in agents]
         else:
             u[:] = self._pref
         bad = nh_orca_wheels(u, meas, self._k_head, self._cfg.tracking_error,
