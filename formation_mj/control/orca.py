@@ -67,9 +67,14 @@ RVO2's float32 rounding of the vertices. The polygon sticks out by at most
 (R + δ)(1 / cos(π/m) - 1) beyond the circle (1.9 % of R at m = 16).
 
 **Cost**: pyrvo is called per agent (three setters and three getters per
-robot per step, about 0.3-0.5 µs each) around one ``do_step()``; everything
+robot per step, about 0.2-0.5 µs each) around one ``do_step()``; everything
 else is two compiled calls per step (:func:`preferred_velocities`,
-:func:`nh_orca_wheels`). It never imports mujoco.
+:func:`nh_orca_wheels`). Measured (2 shared x86_64 cores, median µs per
+control step, best of three, on the bench's N-robot scene with 2N obstacles
+of 16 sides, ideal plant): N = 3: 25 (pyrvo calls 10, ``do_step`` 3);
+N = 30: 155 (pyrvo calls 62, ``do_step`` 63); N = 100: about 610 (pyrvo
+calls about 230, ``do_step`` about 270); cosic2013: 27 / 66 / 202. It
+never imports mujoco; pyrvo is imported at :meth:`Orca.reset`.
 """
 
 from __future__ import annotations
@@ -150,9 +155,14 @@ class OrcaConfig:
     stop_speed : below this |u| the robot stops [m/s], >= 0.
     obstacle_sides : sides m of each obstacle's enclosing polygon, 3..1024.
     switching : follow the formation ↔ convoy switching of §5 (and the
-        scenario's ``[switching]``); default true because the triangle's
-        slots run through the obstacles in the library's passages, where
-        ORCA, a local method, can only stop a follower at the wall.
+        scenario's ``[switching]``). Default true: the comparison with
+        ``cosic2013`` is then one of the collision avoidance on the same
+        references. Without it the triangle's slots run through the
+        obstacles of the library's passages and ORCA, a local method, holds
+        the followers at the walls: measured on the ideal plant (paper,
+        corridor, dense) the closest obstacle approach falls from
+        0.25 / 0.32 / 0.12 m to 0.06 / 0.06 / 0.05 m (the safety margin plus
+        ε) and the followers' RMS tracking error rises to 0.10-0.22 m.
     avoidance : false passes u_pref straight to the NH-ORCA tracking, with
         no ORCA (the baseline that shows what ORCA adds).
     """
