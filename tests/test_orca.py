@@ -240,11 +240,12 @@ def test_paper_with_orca_on_the_kinematic_plant(tmp_path, capsys):
     assert [s["to"] for s in m["mode_switches"]] == ["convoy", "formation"]
 
 
-def test_same_inputs_same_bytes():
-    a = run_scenario(SCENARIOS / "paper.toml", plant="kinematic", duration=8.0,
-                     control__controller="orca")
-    b = run_scenario(SCENARIOS / "paper.toml", plant="kinematic", duration=8.0,
-                     control__controller="orca")
+@pytest.mark.parametrize("plant", ["kinematic", "mujoco"])
+def test_same_inputs_same_bytes(plant):
+    """RVO2 keeps no state between steps that the inputs do not set (built without OpenMP)."""
+    a, b = (run_scenario(SCENARIOS / "paper.toml", plant=plant, duration=8.0,
+                         control__controller="orca") for _ in range(2))
+    assert a.record.steps == b.record.steps == 800
     assert a.record.table.tobytes() == b.record.table.tobytes()
 
 
