@@ -95,7 +95,12 @@ from formation_mj.control.interface import (
     StepOutput,
 )
 from formation_mj.control.references import LeaderPath, PathState, path_append, slot_pose_one
-from formation_mj.control.switching import FormationSwitch, SwitchTables, switch_update
+from formation_mj.control.switching import (
+    FormationSwitch,
+    blend,
+    switch_tables,
+    switch_update,
+)
 from formation_mj.scenario.validation import (
     Invalid,
     boolean,
@@ -105,7 +110,7 @@ from formation_mj.scenario.validation import (
     table,
     type_name,
 )
-from formation_mj.world.geometry import wrap1
+from formation_mj.world.geometry import plain, wrap1
 
 #: The per-robot signals the step writes, in the order of ``out.signals``' rows.
 SIGNALS: tuple[Signal, ...] = (
@@ -319,7 +324,7 @@ def nh_orca_wheels(u: np.ndarray, meas: np.ndarray, heading_gain: np.ndarray, ep
 @njit(cache=True)
 def preferred_velocities(k: int, h: float, meas: np.ndarray, wheels: np.ndarray,
                          lead_xy: np.ndarray, lead_phi: np.ndarray, lead_vel: np.ndarray,
-                         lead_sigma: np.ndarray, path: PathState, sw: SwitchTables,
+                         lead_sigma: np.ndarray, plain_path: tuple, plain_switch: tuple,
                          p_now: np.ndarray, q_now: np.ndarray, prev_ref: np.ndarray,
                          kp: float, v_max: np.ndarray, r: np.ndarray, ref: np.ndarray,
                          pref: np.ndarray, vel: np.ndarray, sig: np.ndarray) -> bool:
@@ -331,8 +336,10 @@ def preferred_velocities(k: int, h: float, meas: np.ndarray, wheels: np.ndarray,
     meas : (n, 3) measured poses [m, m, rad]; ``wheels`` (n, 2) wheel speeds [rad/s].
     lead_xy, lead_phi, lead_vel, lead_sigma : the plan at every step
         (steps, 2) [m], (steps,) [rad], (steps, 2) [m/s], (steps,) [m].
-    path : the realised leader path (appended in place).
-    sw : the switching tables (updated in place); ``p_now``, ``q_now`` (nf,) [m] out.
+    plain_path : the realised leader path's :class:`PathState` (appended in place),
+        as a plain tuple (:func:`~formation_mj.world.geometry.plain`).
+    plain_switch : the switching's :class:`~formation_mj.control.switching.SwitchTables`
+        (updated in place), likewise; ``p_now``, ``q_now`` (nf,) [m] out.
     prev_ref : (nf + 1, 2) the followers' last references [m] (row nf: 1 once set).
     kp : position gain [1/s]; ``v_max`` (n,) [m/s]; ``r`` (n,) wheel radii [m].
     ref : (n, 3) references out; ``pref`` (n, 2) preferred velocities out
@@ -344,6 +351,8 @@ def preferred_velocities(k: int, h: float, meas: np.ndarray, wheels: np.ndarray,
     -------
     True if the formation/convoy target switched on this step.
     """
+    path = PathState(*plain_path)
+    sw = switch_tables(plain_switch)
     n = meas.shape[0]
     nf = n - 1
     path_append(path.s, path.xy, path.phi, path.count, meas[0, 0], meas[0, 1], meas[0, 2],
@@ -351,7 +360,7 @@ def preferred_velocities(k: int, h: float, meas: np.ndarray, wheels: np.ndarray,
     s_now = path.s[path.count[0] - 1]
     switched = switch_update(meas[0, 0], meas[0, 1], meas[0, 2], s_now, lead_sigma[k],
                              -np.inf, sw, p_now, q_now)
-    lam = sw.state[0]
+    lam = blend(sw)
     ref[0, 0], ref[0, 1], ref[0, 2] = lead_xy[k, 0], lead_xy[k, 1], lead_phi[k]
     ffx, ffy = lead_vel[k, 0], lead_vel[k, 1]
     have_prev = prev_ref[nf, 0] == 1.0
@@ -466,7 +475,9 @@ class Orca:
             plan.path.s, plan.path.xy, plan.path.heading,
             enabled=sw.enabled and cfg.switching)
         self._switch.check_start(start[0, :2], float(start[0, 2]))
-        self._switch_tables = self._switch.tables
+        # Kernel arguments as plain tuples of the live arrays (fast to pass from Python).
+        self._switch_plain = plain(self._switch.tables)
+        self._path_plain = plain(self._path.state)
         t_all = np.arange(setup.steps) * h
         xy, phi, vel = (np.ascontiguousarray(a, dtype=float) for a in plan.sample(t_all))
         self._lead = (xy, phi, vel, np.ascontiguousarray(plan.s_at(t_all), dtype=float))
@@ -490,8 +501,8 @@ class Orca:
         xy, phi, vel, sigma = self._lead
         sig = self._sig
         switched = preferred_velocities(
-            obs.k, self._h, meas, wheels, xy, phi, vel, sigma, self._path.state,
-            self._switch_tables, self._p_now, self._q_now, self._prev_ref,
+            obs.k, self._h, meas, wheels, xy, phi, vel, sigma, self._path_plain,
+            self._switch_plain, self._p_now, self._q_now, self._prev_ref,
             self._cfg.position_gain, self._v_max, self._r, out.reference, self._pref,
             self._vel, sig)
         u = self._u
