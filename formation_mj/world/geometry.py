@@ -58,6 +58,12 @@ class FleetGeometry:
     bumper_height : ndarray, shape (n,)
         Height of each robot's bumper-cylinder centre above the floor [m]
         (where the geometric overlap events of the ideal plant are placed).
+    wheel_accel_max : ndarray, shape (n,)
+        The largest wheel acceleration the model's actuators can give when
+        the robot drives straight [rad/s²]
+        (:func:`formation_mj.world.scene.wheel_accel_max`): a property of
+        the robot, the same on both plants (the ideal plant does not enforce
+        it: its wheels take any command at once).
     """
 
     robot_names: tuple[str, ...]
@@ -69,6 +75,7 @@ class FleetGeometry:
     obstacle_centers: np.ndarray
     obstacle_radii: np.ndarray
     bumper_height: np.ndarray
+    wheel_accel_max: np.ndarray
 
     @property
     def n_robots(self) -> int:
@@ -152,7 +159,7 @@ def _cell_size(x: np.ndarray, y: np.ndarray, min_cell: float) -> float:
 
 
 @njit(cache=True)
-def _bucket(x: np.ndarray, y: np.ndarray, cell: float):
+def bucket(x: np.ndarray, y: np.ndarray, cell: float):
     """Counting sort of the points into cells: (x0, y0, nx, ny, start, items).
 
     The points of cell c = i·ny + j are ``items[start[c]:start[c + 1]]``, in
@@ -189,7 +196,7 @@ def grid_tables(x: np.ndarray, y: np.ndarray, r: np.ndarray, brute: bool,
         return GridTables(x, y, r, r_max, 0.0, 0.0, 1.0, 1, 1, np.zeros(2, np.int64),
                           np.arange(m), True)
     cell = _cell_size(x, y, max(min_cell, 2.0 * r_max, 1e-9))
-    x0, y0, nx, ny, start, items = _bucket(x, y, cell)
+    x0, y0, nx, ny, start, items = bucket(x, y, cell)
     return GridTables(x, y, r, r_max, x0, y0, cell, nx, ny, start, items, False)
 
 

@@ -368,6 +368,43 @@ class FleetIndex:
         return len(self.obstacle_names)
 
 
+def wheel_accel_max(model: mujoco.MjModel, robot_names: Sequence[str]) -> np.ndarray:
+    """The wheel acceleration each robot's actuators give driving straight [rad/s²].
+
+    Both wheels at their torque limit τ_max = gear · forcerange accelerate
+    the generalised velocity s = (ẋ = r, left wheel = 1, right wheel = 1)
+    per unit wheel speed, whose inertia is sᵀ M s (M the joint-space inertia
+    at ``qpos0``: the robot's mass with its payload times r², both wheels'
+    spin inertia with the rotor armature); so α = 2 τ_max / (sᵀ M s). With
+    the shipped model (2.2 kg, r = 0.06 m, armature 0.01 kg m², τ_max =
+    1.2 N m): 2.4 / 0.0283 = 84.9 rad/s², what the MuJoCo plant's wheels
+    are measured to reach. Joint damping and the velocity servo's gain only
+    lower it; a robot turning on the spot meets less inertia per wheel, so
+    this is the bound for every motion. ``inf`` for an actuator without a
+    force limit.
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    out = np.empty(len(robot_names))
+    for i, r in enumerate(robot_names):
+        s = np.zeros(model.nv)
+        radius = model.geom_size[model.geom(scoped(r, WHEELS[0])).id, 0]
+        s[model.jnt_dofadr[model.joint(scoped(r, POSE_JOINTS[0])).id]] = radius
+        for w in WHEELS:
+            s[model.jnt_dofadr[model.joint(scoped(r, w)).id]] = 1.0
+        torque = np.inf
+        for a in ACTUATORS:
+            act = model.actuator(scoped(r, a)).id
+            if model.actuator_forcelimited[act]:
+                limit = abs(model.actuator_gear[act, 0]) * min(
+                    abs(model.actuator_forcerange[act, 0]), abs(model.actuator_forcerange[act, 1]))
+                torque = min(torque, limit)
+        ms = np.zeros(model.nv)
+        mujoco.mj_mulM(model, data, ms, s)
+        out[i] = 2.0 * torque / float(s @ ms)
+    return out
+
+
 def fleet_geometry(
     model: mujoco.MjModel,
     robot_names: Sequence[str],
@@ -392,7 +429,9 @@ def fleet_geometry(
         ``footprint_radius`` [m] = ``geom_size[0]`` of ``{name}/bumper``,
         ``wheel_speed_max`` [rad/s] = upper ``actuator_ctrlrange``,
         obstacle centres [m] = body + geom position, radii [m] = ``geom_size[0]``,
-        ``bumper_height`` [m] = z of ``{name}/bumper`` at ``qpos0``.
+        ``bumper_height`` [m] = z of ``{name}/bumper`` at ``qpos0``,
+        ``wheel_accel_max`` [rad/s²] from the joint-space inertia
+        (:func:`wheel_accel_max`).
 
     Raises
     ------
@@ -425,6 +464,7 @@ def fleet_geometry(
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)  # at qpos0; the planar joints keep z
     bumper_z = np.array([data.geom_xpos[model.geom(scoped(r, BUMPER)).id, 2] for r in robots])
+    accel = wheel_accel_max(model, robots)
     m = len(obstacles)
     centers = np.empty((m, 2))
     obstacle_radii = np.empty(m)
@@ -443,4 +483,5 @@ def fleet_geometry(
         obstacle_centers=centers,
         obstacle_radii=obstacle_radii,
         bumper_height=bumper_z,
+        wheel_accel_max=accel,
     )
