@@ -109,6 +109,13 @@ def _summary(metrics: dict[str, Any], out_dir: Path) -> None:
         f"{goal}; {len(metrics['contacts'])} contact event(s); min robot gap "
         f"{fmt(metrics['min_robot_gap_m'])} m; switches: {switches or 'none'}; "
         f"{metrics['sim_time_s']:.1f} s simulated in {metrics['wall_time_s']:.2f} s")
+    safety = metrics.get("safety")
+    if safety is not None:
+        bad = safety.get("infeasible_steps")
+        colour = "red" if bad else "green"
+        console.print(f"safety filter {safety['label']}: [{colour}]"
+                      f"{'?' if bad is None else bad} infeasible step(s)[/{colour}]; "
+                      f"{metrics['safety_us_per_step']:.0f} µs per step")
     if not metrics["completed"]:
         console.print(f"[red]run failed:[/red] {metrics['failure']}")
     console.print(f"wrote {out_dir}/")
@@ -193,23 +200,28 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:
-    """``formation-mj controllers``: every registered controller and where it comes from."""
+    """``formation-mj controllers``: every registered controller and safety filter, and
+    where each comes from."""
     from formation_mj.scenario import registry
     from formation_mj.scenario.validation import Invalid
 
-    regs = registry.registered()
-    width = max(len(n) for n in regs)
-    for name in registry.names():
-        reg = regs[name]
-        try:
-            text = registry.describe(registry.load(name))
-        except Invalid as exc:
-            text = f"(cannot be loaded: {exc.problem})"
-        default = " [default]" if name == registry.DEFAULT else ""
-        print(f"{name:<{width}}  {text}{default}")
-        print(f"{'':<{width}}  from {reg.origin}: {reg.target}")
-        for other in reg.shadowed:
-            print(f"{'':<{width}}  (also registered by {other}; the built-in wins)")
+    kinds = ((registry.CONTROLLER, "controllers ([control] controller)", registry.DEFAULT),
+             (registry.SAFETY, "safety filters ([safety] filter; default none)", None))
+    regs = {kind: registry.registered(kind) for kind, _, _ in kinds}
+    width = max(len(n) for r in regs.values() for n in r)
+    for i, (kind, title, default_name) in enumerate(kinds):
+        print(("\n" if i else "") + title + ":")
+        for name in registry.names(kind):
+            reg = regs[kind][name]
+            try:
+                text = registry.describe(registry.load(name, kind=kind))
+            except Invalid as exc:
+                text = f"(cannot be loaded: {exc.problem})"
+            default = " [default]" if name == default_name else ""
+            print(f"  {name:<{width}}  {text}{default}")
+            print(f"  {'':<{width}}  from {reg.origin}: {reg.target}")
+            for other in reg.shadowed:
+                print(f"  {'':<{width}}  (also registered by {other}; the built-in wins)")
     return EXIT_OK
 
 

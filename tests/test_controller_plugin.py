@@ -41,11 +41,14 @@ def formation_mj(plugin_path: Path, *args: str, cwd: Path) -> subprocess.Complet
 def test_the_installed_controller_is_listed_with_its_origin(plugin_path, tmp_path):
     res = formation_mj(plugin_path, "controllers", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
-    lines = res.stdout.splitlines()
+    lines = [line.strip() for line in res.stdout.splitlines()]
     i = next(k for k, line in enumerate(lines) if line.startswith("go_to_slot"))
     assert "naive lower bound" in lines[i]
     assert "from formation-mj-go-to-slot 1.0.0: go_to_slot:GoToSlot" in lines[i + 1]
-    assert lines[0].startswith("cosic2013") and "[default]" in lines[0]
+    assert lines[0].startswith("controllers")
+    assert lines[1].startswith("cosic2013") and "[default]" in lines[1]
+    # the plug-in is listed among the controllers, before the safety filters
+    assert i < next(k for k, line in enumerate(lines) if line.startswith("safety filters"))
 
 
 def test_run_with_the_plugin_writes_every_output(plugin_path, tmp_path):

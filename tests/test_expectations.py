@@ -307,12 +307,32 @@ def test_min_vac_correction():
     assert not r.passed and r.worst == "follower2" and r.measured == 6.0
 
 
+def test_safety_infeasible_steps():
+    key = "max_safety_infeasible_steps"
+    m = metrics()
+    m.update(safety={"filter": "cbf", "label": "cbf, d_s = 0.03 m", "infeasible_steps": 3},
+             safety_infeasible_steps=3)
+    assert rows({key: 3}, m)[key].passed
+    r = rows({key: 2}, m)[key]
+    assert not r.passed and r.measured == 3 and r.measured_text == "3"
+    assert "cbf, d_s = 0.03 m" in r.note
+    # A run without a filter: not applicable, and not a failure.
+    r = rows({key: 0}, metrics())[key]
+    assert r.passed and r.measured is None and r.measured_text == "n/a (none)"
+    # A filter that reports no count fails the limit rather than passing it silently.
+    m.update(safety_infeasible_steps=None)
+    r = rows({key: 5}, m)[key]
+    assert not r.passed and r.measured_text == "not reported"
+    with pytest.raises(ExpectationError):
+        parse_expect({"follower1": {key: 1}}, ROBOTS)  # a run-wide key
+
+
 def test_every_key_has_a_passing_and_failing_test_above():
     # guard: adding a key to expectations.py without a test here fails
     tested = {"reach_goal_within_s", "convoy_switches_min", "max_robot_robot_contacts",
               "max_robot_obstacle_contacts", "max_penetration_m", "min_obstacle_clearance_m",
               "min_robot_gap_m", "max_rms_tracking_error_m", "max_rms_formation_error_m",
-              "max_saturation_fraction"}
+              "max_saturation_fraction", "max_safety_infeasible_steps"}
     assert set(key_specs()) == tested
     # ... and the keys the built-in controllers declare.
     assert set(controller_specs()) >= {"min_vac_correction_rad_s"}

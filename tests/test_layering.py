@@ -1,7 +1,7 @@
 """The house: layers import only downwards, and the controllers never import mujoco.
 
-The data flows scenario → world → control → simulation → metrics → sinks →
-tools → CLI, and each layer may use only the layers before it (a module may
+The data flows scenario → world → control → safety → simulation → metrics →
+sinks → tools → CLI, and each layer may use only the layers before it (a module may
 use its own layer). Imports inside functions count: they are still a tie.
 """
 
@@ -21,6 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("formation_mj.scenario",),
     ("formation_mj.world",),
     ("formation_mj.control",),
+    ("formation_mj.safety",),
     ("formation_mj.simulation",),
     ("formation_mj.metrics",),
     ("formation_mj.sinks",),
@@ -74,6 +75,7 @@ def test_controllers_do_not_import_mujoco():
         "import sys\n"
         "import formation_mj.control.cosic2013.controller, formation_mj.control.planner\n"
         "import formation_mj.control.cosic2013.fuzzy_reference\n"
+        "import formation_mj.safety.cbf_filter, formation_mj.safety.interface\n"
         "import formation_mj.scenario, formation_mj.scenario.registry\n"
         "print('mujoco' in sys.modules)\n"
     )

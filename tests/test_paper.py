@@ -15,6 +15,7 @@ import pytest
 from conftest import SCENARIOS
 
 from formation_mj.cli import main
+from formation_mj.metrics import TIMING_KEYS
 
 PAPER = SCENARIOS / "paper.toml"
 
@@ -75,7 +76,8 @@ def test_same_scenario_same_bytes(runs, tmp_path, plant):
     run(again, "--plant", plant)
     assert sha(again / "timeseries.parquet") == sha(runs[plant] / "timeseries.parquet")
     a, b = metrics(again), metrics(runs[plant])
-    a.pop("wall_time_s"), b.pop("wall_time_s")
+    for k in TIMING_KEYS:
+        a.pop(k), b.pop(k)
     assert a == b
 
 

@@ -1,5 +1,5 @@
 """Run metrics (``metrics.json``) computed from a record."""
 
-from formation_mj.metrics.compute import compute_metrics
+from formation_mj.metrics.compute import TIMING_KEYS, compute_metrics
 
-__all__ = ["compute_metrics"]
+__all__ = ["TIMING_KEYS", "compute_metrics"]

@@ -30,6 +30,15 @@ Definitions (all per robot unless said otherwise):
   with obstacles and each other, computed geometrically from the poses at
   every control step (and the final pose) and merged the same way, marked
   ``"geometric": true``. On the kinematic plant they equal ``contacts``.
+- ``safety`` (run): with ``[safety] filter``, the filter's name, label and
+  settings and its run summary (``infeasible_steps`` and the filter's own
+  counts); None without. ``safety_infeasible_steps`` repeats its
+  ``infeasible_steps`` at the top level; the filter's per-robot metrics are
+  in ``robots`` like the controller's.
+- ``controller_us_per_step`` / ``safety_us_per_step`` (run): mean wall time
+  of the controller's and the filter's step calls [µs]; with
+  ``wall_time_s`` these are the timings (:data:`TIMING_KEYS`), which differ
+  between reruns.
 - ``reached_goal`` / ``goal_time_s``: the first control step at which the
   leader is within ``goal_tolerance`` of the goal and every follower within
   2·``goal_tolerance`` of its current reference (of its formation-shape slot
@@ -43,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.scenario.registry import declarations, label
+from formation_mj.scenario.registry import label
 from formation_mj.simulation.loop import Prepared, Record, contact_events
 from formation_mj.world.contacts import ContactSamples, merge_events
 from formation_mj.world.geometry import ObstacleIndex
@@ -76,6 +85,26 @@ def config_json(config: Any) -> Any:
     if dataclasses.is_dataclass(config) and not isinstance(config, type):
         return dataclasses.asdict(config)
     return repr(config)
+
+
+#: The keys of ``metrics.json`` that are wall-clock timings: they differ between
+#: reruns of the same scenario and seed, and are left out when runs are compared.
+TIMING_KEYS: tuple[str, ...] = ("wall_time_s", "controller_us_per_step", "safety_us_per_step")
+
+
+def _us(seconds: float, steps: int) -> float | None:
+    """Mean wall time per control step [µs] (timing: it differs between reruns)."""
+    return round(1e6 * seconds / steps, 2) if steps else None
+
+
+def _safety_json(prep: Prepared, r: Record) -> dict[str, Any] | None:
+    """``safety``: the filter, its label and settings, and its run summary; None without."""
+    sc = prep.scenario
+    if prep.safety is None:
+        return None
+    return {"filter": sc.safety.filter,
+            "label": label(sc.safety.filter, prep.safety, sc.safety.config),
+            "config": config_json(sc.safety.config), **(r.safety or {})}
 
 
 def _noise_json(prep: Prepared) -> dict[str, Any]:
@@ -272,7 +301,7 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
     s = r.series
     held = r.mode == 0
     closest_obst, closest_robot, robot_gap = _closest(prep, r)
-    own = [(m, m.value(s[m.signal])) for m in declarations(prep.controller)[2]]
+    own = [(m, m.value(s[m.signal])) for m in prep.declared()[2]]
     robots: dict[str, Any] = {}
     for i, name in enumerate(g.robot_names):
         err = s["tracking_error"][:, i]
@@ -332,4 +361,9 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
         "geometric_overlaps": [_event_json(ev) for ev in geometric_overlap_events(prep, r)],
         "mode_switches": r.mode_switches,
         "noise": _noise_json(prep),
+        "safety": _safety_json(prep, r),
+        "safety_infeasible_steps": (None if r.safety is None
+                                    else r.safety.get("infeasible_steps")),
+        "controller_us_per_step": _us(r.controller_s, r.steps),
+        "safety_us_per_step": _us(r.safety_s, r.steps) if prep.safety is not None else None,
     }

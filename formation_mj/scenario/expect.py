@@ -70,7 +70,9 @@ class KeySpec:
     meaning : one line for messages and docs.
     metric : for a key a controller declares: the per-robot ``metrics.json``
         key it limits; None for the testbed's own keys.
-    controller : the controller that declares it (None: the testbed's own).
+    controller : the controller (or safety filter) that declares it (None: the
+        testbed's own).
+    owner_kind : ``"controller"`` or ``"safety filter"``: what ``controller`` names.
     """
 
     name: str
@@ -82,6 +84,7 @@ class KeySpec:
     meaning: str
     metric: str | None = None
     controller: str | None = None
+    owner_kind: str = "controller"
 
 
 def _count(v: Any, key: str) -> int:
@@ -113,6 +116,9 @@ _SPECS: tuple[KeySpec, ...] = (
             "RMS distance to the formation-shape slot while the formation is held"),
     KeySpec("max_saturation_fraction", "max", "fraction", True, False, fraction,
             "fraction of control steps with a saturated wheel command"),
+    KeySpec("max_safety_infeasible_steps", "max", "count", False, False, _count,
+            "control steps on which the safety filter could not keep every constraint "
+            "(not applicable without a filter)"),
 )
 
 
@@ -128,14 +134,14 @@ def controller_specs() -> dict[str, KeySpec]:
     controller has no such value and reports the row as not applicable.
     """
     out: dict[str, KeySpec] = {}
-    for key, (ctrl, m) in registry.expectation_metrics().items():
+    for key, (kind, ctrl, m) in registry.expectation_metrics().items():
         check = nonneg if m.expect_kind == "min" or m.unit in ("m", "rad/s", "s") else number
         if m.unit == "fraction":
             check = fraction
         elif m.unit == "count":
             check = _count
         out[key] = KeySpec(key, m.expect_kind, m.unit, True, m.followers_only, check,
-                           f"{m.meaning} (controller {ctrl})", m.name, ctrl)
+                           f"{m.meaning} ({kind} {ctrl})", m.name, ctrl, kind)
     return out
 
 

@@ -40,6 +40,27 @@ class ControlConfig:
     tables: tuple[tuple[str, Any], ...] = ()
 
 
+#: The ``[safety] filter`` value that means no filter.
+NO_FILTER = "none"
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """``[safety]``: the safety filter between the controller's commands and the plant.
+
+    Attributes
+    ----------
+    filter : the registered safety filter's name, or ``"none"`` (the default:
+        the controller's commands go to the plant unchanged).
+    config : its validated ``[safety.<filter>]`` table.
+    tables : every filter table the scenario gives, validated, as (name, config).
+    """
+
+    filter: str = NO_FILTER
+    config: Any = None
+    tables: tuple[tuple[str, Any], ...] = ()
+
+
 @dataclass(frozen=True)
 class PhysicsConfig:
     """``[physics]``: MuJoCo options.

@@ -1,4 +1,4 @@
-"""The controller registry: controllers by name, built in or from installed packages.
+"""The registries: controllers and safety filters by name, built in or from installed packages.
 
 A scenario names its controller (``[control] controller = "cosic2013"``); the
 name is looked up here. Built-in controllers are listed in :data:`BUILTIN`;
@@ -16,6 +16,11 @@ its controller is used). Nothing is imported until a controller is needed:
 this module only reads names, and loads one target with :mod:`importlib`
 when asked. A built-in name cannot be taken by a package (the built-in wins
 and ``formation-mj controllers`` shows the clash).
+
+Safety filters (``[safety] filter = "cbf"``, :mod:`formation_mj.safety`)
+are found the same way, built in (:data:`SAFETY_BUILTIN`) or through the
+group :data:`SAFETY_GROUP`; every function here takes ``kind``
+(:data:`CONTROLLER` or :data:`SAFETY`).
 
 The checks of a controller's declarations (signals, modes, metrics) and of
 its config table live here too, so the scenario loader can validate a
@@ -42,6 +47,18 @@ BUILTIN: tuple[tuple[str, str], ...] = (
 )
 #: The controller of a scenario that names none.
 DEFAULT = "cosic2013"
+#: The entry-point group third-party safety filters register in.
+SAFETY_GROUP = "formation_mj.safety_filters"
+#: Safety filters shipped with formation-mj (``[safety] filter = "none"`` is no filter).
+SAFETY_BUILTIN: tuple[tuple[str, str], ...] = (
+    ("cbf", "formation_mj.safety.cbf_filter:Cbf"),
+)
+#: What a registry holds: controllers or safety filters.
+CONTROLLER, SAFETY = "controller", "safety filter"
+#: The entry-point group of each kind.
+_GROUPS = {CONTROLLER: GROUP, SAFETY: SAFETY_GROUP}
+#: The command that lists each kind, for messages.
+_LISTED_BY = {CONTROLLER: "formation-mj controllers", SAFETY: "formation-mj controllers"}
 _NAME = re.compile(r"[a-z][a-z0-9_]*")
 
 
@@ -71,11 +88,15 @@ def _version() -> str:
         return "source"
 
 
-def registered() -> dict[str, Registered]:
-    """Every registered controller by name: the built-ins, then entry points by name."""
+def _builtin(kind: str) -> tuple[tuple[str, str], ...]:
+    return BUILTIN if kind == CONTROLLER else SAFETY_BUILTIN
+
+
+def registered(kind: str = CONTROLLER) -> dict[str, Registered]:
+    """Every registered controller (or filter) by name: the built-ins, then entry points."""
     out = {name: Registered(name, target, f"formation-mj {_version()} (built in)")
-           for name, target in BUILTIN}
-    for ep in sorted(md.entry_points(group=GROUP), key=lambda e: (e.name, e.value)):
+           for name, target in _builtin(kind)}
+    for ep in sorted(md.entry_points(group=_GROUPS[kind]), key=lambda e: (e.name, e.value)):
         dist = ep.dist
         origin = f"{dist.name} {dist.version}" if dist is not None else "an entry point"
         if ep.name in out:
@@ -87,37 +108,40 @@ def registered() -> dict[str, Registered]:
     return out
 
 
-def names() -> tuple[str, ...]:
-    """Registered controller names, built-ins first."""
-    builtin = [n for n, _ in BUILTIN]
-    return (*builtin, *sorted(n for n in registered() if n not in builtin))
+def names(kind: str = CONTROLLER) -> tuple[str, ...]:
+    """Registered names (controllers by default), built-ins first."""
+    builtin = [n for n, _ in _builtin(kind)]
+    return (*builtin, *sorted(n for n in registered(kind) if n not in builtin))
 
 
-def _lookup(name: str) -> Registered:
+def _lookup(name: str, kind: str) -> Registered:
     """The registration of ``name``; entry points are only read for a name not built in."""
-    for n, target in BUILTIN:
+    for n, target in _builtin(kind):
         if n == name:
             return Registered(n, target, f"formation-mj {_version()} (built in)")
-    reg = registered()
+    reg = registered(kind)
     if name not in reg:
         raise KeyError(name)
     return reg[name]
 
 
-def load(name: str, key: str = "control.controller") -> type:
-    """The controller class registered as ``name``, imported now.
+def load(name: str, key: str = "control.controller", kind: str = CONTROLLER) -> type:
+    """The controller (or safety filter) class registered as ``name``, imported now.
 
     Raises
     ------
     Invalid
         Naming ``key``: an unknown name (listing the registered ones), or a
-        registration that cannot be imported or does not give a controller.
+        registration that cannot be imported or does not give a class with
+        the kind's methods.
     """
     try:
-        reg = _lookup(name)
+        reg = _lookup(name, kind)
     except KeyError:
-        raise Invalid(key, f"unknown controller {name!r} (registered: "
-                           f"{', '.join(names())}; see `formation-mj controllers`)") from None
+        extra = " (or none)" if kind == SAFETY else ""
+        raise Invalid(key, f"unknown {kind} {name!r} (registered: "
+                           f"{', '.join(names(kind))}{extra}; see `{_LISTED_BY[kind]}`)"
+                      ) from None
     module, _, attr = reg.target.partition(":")
     try:
         obj: Any = importlib.import_module(module)
@@ -126,18 +150,19 @@ def load(name: str, key: str = "control.controller") -> type:
         if not isinstance(obj, type) and callable(obj):
             obj = obj()
     except Exception as exc:  # a broken plug-in is the user's input, not our crash
-        raise Invalid(key, f"controller {name!r} ({reg.target}, from {reg.origin}) cannot be "
+        raise Invalid(key, f"{kind} {name!r} ({reg.target}, from {reg.origin}) cannot be "
                            f"loaded: {type(exc).__name__}: {exc}") from None
     if not isinstance(obj, type):
-        raise Invalid(key, f"controller {name!r} ({reg.target}) is not a class")
-    missing = [m for m in ("reset", "step") if not callable(getattr(obj, m, None))]
+        raise Invalid(key, f"{kind} {name!r} ({reg.target}) is not a class")
+    methods = ("reset", "step") if kind == CONTROLLER else ("reset", "filter", "summary")
+    missing = [m for m in methods if not callable(getattr(obj, m, None))]
     if missing:
-        raise Invalid(key, f"controller {name!r} ({reg.target}) has no "
+        raise Invalid(key, f"{kind} {name!r} ({reg.target}) has no "
                            f"{' or '.join(missing)} method")
     try:
         declarations(obj)
     except TypeError as exc:
-        raise Invalid(key, f"controller {name!r} ({reg.target}): {exc}") from None
+        raise Invalid(key, f"{kind} {name!r} ({reg.target}): {exc}") from None
     return obj
 
 
@@ -218,19 +243,18 @@ def parse_config(cls: Any, table: Mapping[str, Any], key: str) -> Any:
         raise Invalid(key, f"{type(exc).__name__}: {exc}") from None
 
 
-def expectation_metrics(name: str | None = None) -> dict[str, tuple[str, Any]]:
-    """``[expect]`` keys declared by controllers' metrics: key → (controller, metric).
-
-    Of the controller ``name`` only, or of every registered controller
-    (loading each; one that fails to load contributes nothing).
-    """
-    out: dict[str, tuple[str, Any]] = {}
-    for n in (name,) if name is not None else names():
-        try:
-            cls = load(n)
-        except Invalid:
-            continue
-        for m in declarations(cls)[2]:
-            if m.expect_key:
-                out.setdefault(m.expect_key, (n, m))
+def expectation_metrics() -> dict[str, tuple[str, str, Any]]:
+    """``[expect]`` keys declared by the metrics of every registered controller and
+    safety filter: key → (kind, its name, metric). One that fails to load contributes
+    nothing."""
+    out: dict[str, tuple[str, str, Any]] = {}
+    for kind in (CONTROLLER, SAFETY):
+        for n in names(kind):
+            try:
+                cls = load(n, kind=kind)
+            except Invalid:
+                continue
+            for m in declarations(cls)[2]:
+                if m.expect_key:
+                    out.setdefault(m.expect_key, (kind, n, m))
     return out

@@ -19,6 +19,7 @@ robots overlapping at the start, no collision-free path) are done by
 
 from __future__ import annotations
 
+import re
 import stat
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -33,11 +34,13 @@ from formation_mj.scenario.expect import Expectations, parse_expect
 from formation_mj.scenario.params import (
     FOLLOWER_WHEEL_SPEED_MAX,
     LEADER_WHEEL_SPEED_MAX,
+    NO_FILTER,
     ControlConfig,
     NoiseConfig,
     PathConfig,
     PhysicsConfig,
     RobotVariation,
+    SafetyConfig,
     SwitchingConfig,
 )
 from formation_mj.scenario.validation import (
@@ -148,6 +151,7 @@ class Scenario:
     expect: Expectations | None = None
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     leader_wheel_speed_max: float = LEADER_WHEEL_SPEED_MAX
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     @property
     def robot_names(self) -> tuple[str, ...]:
@@ -197,6 +201,7 @@ _TOP = {
     "plant": choice(PLANTS), "path": lambda v, k: v, "leader": lambda v, k: v,
     "followers": lambda v, k: v, "obstacles": lambda v, k: v, "control": lambda v, k: v,
     "physics": lambda v, k: v, "switching": lambda v, k: v, "expect": lambda v, k: v,
+    "safety": lambda v, k: v,
     "noise": lambda v, k: v,
 }
 _PATH = {
@@ -296,6 +301,33 @@ def _control(raw: Any) -> tuple[ControlConfig, dict[str, float]]:
     return ControlConfig(chosen, period, config, tuple(tables.items())), wheel_limits
 
 
+def _safety(raw: Any) -> SafetyConfig:
+    """``[safety]``: ``filter`` and every filter's own ``[safety.<name>]`` table."""
+    if not isinstance(raw, dict):
+        raise Invalid("safety", f"expected a table, got {type_name(raw)}")
+    raw = dict(raw)
+    chosen = raw.pop("filter", NO_FILTER)
+    chosen = NO_FILTER if chosen == NO_FILTER else name(chosen, "safety.filter")
+    known = registry.names(registry.SAFETY)
+    tables: dict[str, Any] = {}
+    for k, v in raw.items():
+        key = f"safety.{k}"
+        if k not in known:
+            raise Invalid(key, f"unknown key (known keys here: filter; filter tables: "
+                          f"{', '.join(known)})")
+        if not isinstance(v, dict):
+            raise Invalid(key, f"expected the table of safety filter {k!r}, got "
+                          f"{type_name(v)} {v!r}")
+        cls = registry.load(k, key, registry.SAFETY)
+        tables[k] = registry.parse_config(cls, v, key)
+    if chosen == NO_FILTER:
+        return SafetyConfig(NO_FILTER, None, tuple(tables.items()))
+    cls = registry.load(chosen, "safety.filter", registry.SAFETY)
+    config = (tables[chosen] if chosen in tables
+              else registry.parse_config(cls, {}, f"safety.{chosen}"))
+    return SafetyConfig(chosen, config, tuple(tables.items()))
+
+
 def _parse_merged(cls: type, table_: dict[str, Any], legacy: dict[str, Any], key: str) -> Any:
     """A controller table with some keys given in their older place (``control.<key>``)."""
     try:
@@ -367,6 +399,7 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
 
     path = PathConfig(**path_raw)
     noise = _noise(top.get("noise", {}), ("leader", *(f.name for f in followers)))
+    safety = _safety(top.get("safety", {}))
     expect = None
     if "expect" in top:
         names = ("leader", *(f.name for f in followers))
@@ -377,7 +410,7 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
         plant=plant if plant is not None else top.get("plant", "mujoco"),
         leader_start=leader["start"], followers=tuple(followers),
         obstacles=tuple(obstacles), path=path, control=control, physics=physics,
-        switching=switching, expect=expect, noise=noise,
+        switching=switching, expect=expect, noise=noise, safety=safety,
         leader_wheel_speed_max=(LEADER_WHEEL_SPEED_MAX if leader_wmax is None
                                 else leader_wmax),
     )
@@ -399,17 +432,22 @@ def parse_value(text: str) -> Any:
         return text
 
 
+#: ``name[N]`` in a dotted key: the N-th (1-based) entry of an array of tables.
+_INDEXED = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)\[(\d+)\]")
+
+
 def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], source: str) -> None:
     """Set dotted keys (``control.leader.kp``) in the raw TOML tree, in place.
 
     A numeric component indexes an array of tables 1-based
-    (``followers.2.p``), matching the key paths in error messages. A key of
+    (``followers.2.p``, or ``followers[2].p`` as the key paths in error
+    messages write it). A key of
     the default controller given under its other name (``control.preset``
     for ``control.cosic2013.preset`` or the reverse) goes where the
     scenario already has it, so the value is replaced, not set twice.
     """
     for dotted, value in overrides.items():
-        parts = _where_given(raw, dotted.split("."))
+        parts = _where_given(raw, _INDEXED.sub(r"\1.\2", dotted).split("."))
         node: Any = raw
         for depth, part in enumerate(parts[:-1]):
             where = ".".join(parts[: depth + 1])

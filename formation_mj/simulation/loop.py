@@ -6,13 +6,16 @@ Per control step, for all robots at once:
 2. the measured poses (``[noise]``, else the truth) go to the controller
    (:mod:`formation_mj.control.interface`): one Python call, which for
    ``cosic2013`` is one compiled call;
-3. :func:`~formation_mj.simulation.record.record_step` checks the commands
+3. with ``[safety] filter``, the filter (:mod:`formation_mj.safety.interface`)
+   sees the same observation and replaces the controller's commands with
+   the ones to send (one Python call);
+4. :func:`~formation_mj.simulation.record.record_step` checks the commands
    (finite, within the model's wheel limits) and records the row, with the
    tracking error, gaps and formation slot computed from the truth: one
    compiled call;
-4. the plant advances one control period.
+5. the plant advances one control period.
 
-A controller that raises, a non-finite command or a
+A controller or filter that raises, a non-finite command or a
 :class:`~formation_mj.world.plants.PhysicsError` ends the run: the record
 then holds the steps done and ``failure`` says why. Observers (the MCAP
 sink, the CLI's signal handling) see every step as it is recorded and are
@@ -23,13 +26,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from dataclasses import replace
+from typing import Any, Protocol
 
 import numpy as np
 
 from formation_mj.control.interface import ControlSetup, Observation, StepOutput
 from formation_mj.control.references import LeaderPath
-from formation_mj.scenario.registry import declarations
 from formation_mj.simulation.noise import SensorActuatorNoise
 from formation_mj.simulation.prepare import Prepared, prepare, streams
 from formation_mj.simulation.record import Record, record_step
@@ -72,6 +75,18 @@ def setup_of(prep: Prepared) -> ControlSetup:
         config=sc.control.config)
 
 
+def _summary(safety: Any, fname: str, rec: Record) -> dict[str, Any]:
+    """The filter's run summary; a filter whose summary fails fails the run, outputs kept."""
+    try:
+        summary = dict(safety.summary())
+    except Exception as exc:
+        if rec.failure is None:
+            rec.failure = f"safety filter {fname!r} summary raised {type(exc).__name__}: {exc}"
+        return {"infeasible_steps": None}
+    summary.setdefault("infeasible_steps", None)
+    return summary
+
+
 def _where(k: int, h: float) -> str:
     return f"at t = {k * h:.6g} s (control step {k})"
 
@@ -92,9 +107,19 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     setup = setup_of(prep)
     controller = prep.controller()
     controller.reset(setup)
-    signals, modes, _ = declarations(type(controller))
+    signals, modes, _ = prep.declared()
     rec = Record.allocate(steps, n, tuple(s.name for s in signals), modes)
+    # One signal table: the controller's rows, then the filter's (both fill them in place).
     out = StepOutput.allocate(n, len(signals))
+    all_signals = out.signals
+    nc = prep.n_controller_signals
+    out.signals, filter_signals = all_signals[:nc], all_signals[nc:]
+    safety = None
+    if prep.safety is not None:
+        safety = prep.safety()
+        safety.reset(replace(setup, config=sc.safety.config))
+        nominal = np.empty((n, 2))
+    fname = sc.safety.filter
     pose = plant.poses()
     obs = Observation(0, 0.0, pose, plant.wheel_speeds())
     noise = SensorActuatorNoise.from_scenario(sc, streams(sc.seed)[1])
@@ -112,17 +137,32 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             wheels = plant.wheel_speeds()
             obs.k, obs.t, obs.wheels = k, k * h, wheels
             obs.pose = pose if noise is None else noise.measure(pose)
+            t0 = time.perf_counter()
             try:
                 event = controller.step(obs, out)
             except Exception as exc:  # the controller's failure ends the run, not the tool
                 rec.failure = (f"controller {name!r} raised {type(exc).__name__}: {exc} "
                                f"{_where(k, h)}")
                 break
+            t1 = time.perf_counter()
+            rec.controller_s += t1 - t0
+            if safety is not None:
+                np.copyto(nominal, out.cmd)
+                try:
+                    safety.filter(obs, out.cmd, filter_signals)
+                except Exception as exc:  # as for the controller
+                    rec.failure = (f"safety filter {fname!r} raised {type(exc).__name__}: "
+                                   f"{exc} {_where(k, h)}")
+                    break
+                rec.safety_s += time.perf_counter() - t1
             bad = record_step(k, k * h, pose, wheels, out.cmd, out.saturated, out.reference,
-                              out.signals, out.mode, wmax, fp, obstacles, truth_path, p_form,
+                              all_signals, out.mode, wmax, fp, obstacles, truth_path, p_form,
                               q_form, scratch, rec.t, rec.table, rec.saturated, rec.mode)
             if bad >= 0:
-                rec.failure = (f"controller {name!r} gave a non-finite wheel command for "
+                who = f"controller {name!r}"
+                if safety is not None and np.isfinite(nominal[bad]).all():
+                    who = f"safety filter {fname!r}"
+                rec.failure = (f"{who} gave a non-finite wheel command for "
                                f"{g.robot_names[bad]} ({out.cmd[bad].tolist()}) {_where(k, h)}")
                 break
             if event is not None:
@@ -147,6 +187,8 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
         rec.wall_time_s = time.perf_counter() - wall0
         rec.final_pose = plant.poses()
         rec.contacts = concat_samples(samples, geometric=plant.kind != "mujoco")
+        if safety is not None:
+            rec.safety = _summary(safety, fname, rec)
         for obs_ in observers:
             obs_.close(rec)
     if progress is not None:

@@ -9,12 +9,14 @@ problem is a :class:`~formation_mj.scenario.ScenarioError` naming the key.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from formation_mj.control.planner import PlanningError, Trajectory, plan_leader_trajectory
 from formation_mj.scenario import Scenario, ScenarioError
-from formation_mj.scenario.registry import load
+from formation_mj.scenario.params import NO_FILTER
+from formation_mj.scenario.registry import SAFETY, declarations, load
 from formation_mj.scenario.validation import Invalid
 from formation_mj.world.geometry import FleetGeometry
 from formation_mj.world.plants import Plant, make_plant
@@ -32,6 +34,7 @@ class Prepared:
     trajectory : the leader's planned trajectory.
     controller : the registered controller class (:mod:`formation_mj.scenario.registry`).
     variation : per-robot friction and payload applied to the MuJoCo model, if any.
+    safety : the registered safety filter class (``[safety] filter``), or None.
     """
 
     scenario: Scenario
@@ -39,10 +42,28 @@ class Prepared:
     trajectory: Trajectory
     controller: type
     variation: PhysicalVariation | None = None
+    safety: type | None = None
 
     @property
     def geometry(self) -> FleetGeometry:
         return self.plant.geometry
+
+    def declared(self) -> tuple[tuple[Any, ...], tuple[str, ...], tuple[Any, ...]]:
+        """(signals, modes, metrics) of the run: the controller's, then the filter's.
+
+        The record's signal columns, every sink's channels and the metrics'
+        own reductions come from here.
+        """
+        signals, modes, metrics = declarations(self.controller)
+        if self.safety is not None:
+            f_signals, _, f_metrics = declarations(self.safety)
+            signals, metrics = (*signals, *f_signals), (*metrics, *f_metrics)
+        return signals, modes, metrics
+
+    @property
+    def n_controller_signals(self) -> int:
+        """How many of :meth:`declared`'s signals are the controller's (the rest: the filter's)."""
+        return len(declarations(self.controller)[0])
 
 
 def _start_key(i: int) -> str:
@@ -85,6 +106,21 @@ def draw_variation(sc: Scenario) -> PhysicalVariation | None:
     return PhysicalVariation(friction, payload)
 
 
+def _safety_filter(sc: Scenario, controller: type) -> type | None:
+    """The scenario's safety filter class (None for ``"none"``), its signals checked
+    against the controller's (one namespace)."""
+    if sc.safety.filter == NO_FILTER:
+        return None
+    cls = load(sc.safety.filter, "safety.filter", SAFETY)
+    mine = {s.name for s in declarations(controller)[0]}
+    clash = sorted(mine & {s.name for s in declarations(cls)[0]})
+    if clash:
+        raise Invalid("safety.filter", f"safety filter {sc.safety.filter!r} declares signals "
+                      f"that controller {sc.control.controller!r} declares too: "
+                      f"{', '.join(clash)}")
+    return cls
+
+
 def prepare(sc: Scenario) -> Prepared:
     """Compile the scene, check the starts and the goal, plan the leader's path.
 
@@ -97,6 +133,7 @@ def prepare(sc: Scenario) -> Prepared:
     """
     try:
         controller = load(sc.control.controller)
+        safety = _safety_filter(sc, controller)
     except Invalid as bad:
         raise ScenarioError(sc.source, bad.key, bad.problem) from None
     starts = np.array([sc.leader_start, *(f.start for f in sc.followers)], dtype=float)
@@ -140,4 +177,5 @@ def prepare(sc: Scenario) -> Prepared:
     except PlanningError as exc:
         key = "path.waypoints" if waypoints is not None else "path"
         raise ScenarioError(sc.source, key, str(exc)) from None
-    return Prepared(sc, plant, traj, controller, variation if sc.plant == "mujoco" else None)
+    return Prepared(sc, plant, traj, controller, variation if sc.plant == "mujoco" else None,
+                    safety)

@@ -20,7 +20,7 @@ The columns, once for every sink and the metrics:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -63,6 +63,9 @@ class Record:
     steps : number of steps actually run.
     mode_switches : ``{"t", "to"}`` of every mode the controller switched to.
     contacts, final_pose, failure, wall_time_s : filled at the end of the run.
+    controller_s, safety_s : wall time spent in the controller's and the safety
+        filter's step calls [s] (timing only: not part of a run's result).
+    safety : the safety filter's run summary (its ``summary()``), None without one.
     """
 
     t: np.ndarray
@@ -78,6 +81,9 @@ class Record:
     final_pose: np.ndarray | None = None
     failure: str | None = None
     wall_time_s: float = 0.0
+    controller_s: float = 0.0
+    safety_s: float = 0.0
+    safety: dict[str, Any] | None = None
 
     @classmethod
     def allocate(cls, steps: int, robots: int, signal_names: tuple[str, ...] = (),
@@ -103,10 +109,9 @@ class Record:
         n = self.steps
         table = self.table[:, :n]
         names = (*COMMON, *DERIVED, *self.signal_names)
-        return Record(self.t[:n], table, {k: table[i] for i, k in enumerate(names)},
-                      self.saturated[:n], self.mode[:n], self.signal_names, self.modes, n,
-                      self.mode_switches, self.contacts, self.final_pose, self.failure,
-                      self.wall_time_s)
+        return replace(self, t=self.t[:n], table=table,
+                       series={k: table[i] for i, k in enumerate(names)},
+                       saturated=self.saturated[:n], mode=self.mode[:n], steps=n)
 
 
 @njit(cache=True)

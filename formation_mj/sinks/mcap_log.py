@@ -49,7 +49,6 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.scenario.registry import declarations
 from formation_mj.simulation import Prepared, Record
 from formation_mj.sinks import FileSink
 from formation_mj.sinks.mcap_writer import (
@@ -235,7 +234,7 @@ class McapLog:
         sc = prep.scenario
         g = prep.geometry
         self._names = g.robot_names
-        signals, modes, _ = declarations(prep.controller)
+        signals, modes, _ = prep.declared()
         self.channels = controller_channels(signals)
         self._blocks = value_blocks(self.channels)
         self._period_steps = max(1, round(chunk_period / sc.control.control_period))
@@ -262,6 +261,7 @@ class McapLog:
                 for n, c, r in zip(g.obstacle_names, g.obstacle_centers, g.obstacle_radii,
                                    strict=True)]),
             "controller": sc.control.controller,
+            "safety_filter": sc.safety.filter,
             "controller_signals": json.dumps(dict(self.channels)),
         })
         ch_tf = channel("/tf", FrameTransforms)

@@ -52,7 +52,6 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.scenario.registry import declarations
 from formation_mj.simulation import Prepared, Record
 from formation_mj.sinks import FileSink
 from formation_mj.sinks.shapes import (
@@ -380,7 +379,7 @@ def write_rrd(path: Path, prep: Prepared, rec: Record, metrics: dict[str, Any]) 
     sc = prep.scenario
     r = rec.trimmed()
     shapes = scene_shapes(prep)
-    signals, modes, _ = declarations(prep.controller)
+    signals, modes, _ = prep.declared()
     stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(sc),
                                 send_properties=False,
                                 batcher_config=rr.ChunkBatcherConfig.NEVER())

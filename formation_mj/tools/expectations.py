@@ -164,11 +164,26 @@ def evaluate(limits: Sequence[Limit], metrics: Mapping[str, Any]) -> list[Outcom
         cmp = "<=" if spec.kind == "max" else ">="
         limit_text = f"{cmp} {_fmt(lim.value, spec.unit)}"
         ran = metrics.get("controller")
-        if spec.controller is not None and ran is not None and spec.controller != ran:
+        safety = metrics.get("safety") or {}
+        used = ran if spec.owner_kind == "controller" else safety.get("filter")
+        if spec.controller is not None and ran is not None and spec.controller != used:
+            what = (f"{spec.owner_kind} {used}" if used is not None
+                    else f"no {spec.owner_kind}")
             out.append(Outcome(lim.label, lim.key, lim.value, limit_text, None,
-                               f"n/a ({ran})", True,
-                               note=f"declared by controller {spec.controller}; "
-                                    f"the run used {ran}"))
+                               f"n/a ({used or 'none'})", True,
+                               note=f"declared by {spec.owner_kind} {spec.controller}; "
+                                    f"the run used {what}"))
+            continue
+        if lim.key == "max_safety_infeasible_steps":
+            n = metrics.get("safety_infeasible_steps")
+            if not safety:
+                out.append(Outcome(lim.label, lim.key, lim.value, limit_text, None,
+                                   "n/a (none)", True, note="the run used no safety filter"))
+                continue
+            ok = n is not None and n <= lim.value
+            out.append(Outcome(lim.label, lim.key, lim.value, limit_text, n,
+                               "not reported" if n is None else str(n), ok,
+                               note=f"safety filter {safety.get('label', safety.get('filter'))}"))
             continue
         if lim.key == "reach_goal_within_s":
             gt = metrics.get("goal_time_s")

@@ -45,8 +45,8 @@ Statuses: ``ok`` (completed), ``failed`` (physics error, a crash in the run,
 or a lost worker: the last is not stored as a part, so it is retried by the
 next invocation), ``invalid`` (the scenario rejected the overrides, or
 :func:`~formation_mj.simulation.prepare` did). Results do not depend on
-where or on how many workers the runs execute; the only wall-clock column
-is ``wall_time_s``.
+where or on how many workers the runs execute; the only wall-clock columns
+are :data:`WALL_COLUMNS` (``wall_time_s`` and the per-step timings).
 
 Exit status: 0 every run ok, 1 some run failed or was invalid, 2 an invalid
 sweep file or option (the message names the file and the key; nothing is
@@ -72,6 +72,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from formation_mj.metrics import TIMING_KEYS
 from formation_mj.scenario import ScenarioError, library, parse_scenario
 from formation_mj.tools.outputs import atomic_write, fsync_dir
 from formation_mj.tools.signals import StopFlag
@@ -91,8 +92,8 @@ __all__ = ["PART_FORMAT", "SWEEP_KEYS", "RunSpec", "Sweep", "SweepResult", "load
 #: Leading columns of ``results.parquet`` (grid keys follow ``run_id``).
 ID_COLUMNS: tuple[str, ...] = ("run_id", "run_key", "grid_point")
 STATUS_COLUMNS: tuple[str, ...] = ("seed", "plant", "status", "error")
-#: The one wall-clock column; left out when results are compared.
-WALL_COLUMNS: tuple[str, ...] = ("wall_time_s",)
+#: The wall-clock columns (the metrics' timings); left out when results are compared.
+WALL_COLUMNS: tuple[str, ...] = TIMING_KEYS
 #: Metrics not copied into a row because the row has them already.
 _DUPLICATE_METRICS = frozenset(RESERVED_KEYS)
 #: Worst-over-robots columns ``worst.<metric>`` added to every row: metric → max or min.
