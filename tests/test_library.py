@@ -60,6 +60,12 @@ def test_library_contents():
     assert corridor["convoy_switches_min"] >= 1
     crossing = dict(scs["crossing"].expect.base.robots)
     assert "min_vac_correction_rad_s" in dict(crossing["follower1"])
+    # The cases where avoidance is hard: the crossing and the swap run the CBF filter,
+    # the paper scenario with 5 mm of pose noise too; the narrow gap is passed in convoy.
+    for name in ("crossing-mirror", "swap-turn", "paper-noise"):
+        assert scs[name].safety.filter == "cbf", name
+    assert scs["paper-noise"].noise.position_std == 0.005
+    assert dict(scs["narrow-gap"].expect.base.values)["convoy_switches_min"] >= 1
 
 
 def sc_path(name: str):

@@ -283,6 +283,21 @@ def test_bad_safety_input_exits_2_naming_the_key(tmp_path, capsys, override, mes
     assert not out.exists()
 
 
+def test_a_solver_that_is_not_installed_is_a_bad_setting(monkeypatch):
+    import importlib.util
+
+    from formation_mj.safety import cbf_filter
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(cbf_filter.importlib.util, "find_spec",
+                        lambda name, *a: None if name == "osqp" else real(name, *a))
+    with pytest.raises(Invalid) as bad:
+        cbf_filter.parse_config({"solver": "osqp"}, "safety.cbf")
+    assert bad.value.key == "safety.cbf.solver"
+    assert "needs the 'osqp' package" in bad.value.problem
+    assert cbf_filter.parse_config({"solver": "clarabel"}, "safety.cbf").solver == "clarabel"
+
+
 def test_settings_reach_the_filter():
     sc = load_scenario(PAPER, overrides={"safety.filter": "cbf", "safety.cbf.gamma": 4,
                                          "safety.cbf.wheel_accel_max": "none",

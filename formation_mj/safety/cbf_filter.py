@@ -22,6 +22,7 @@ value and the solver statuses.
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any, ClassVar
@@ -79,6 +80,25 @@ def _vars(v: Any, key: str) -> int:
     return int(v)
 
 
+#: The package each external solver needs (``"gi"`` is built in).
+_PACKAGES = {"proxsuite": "proxsuite", "proxsuite-sparse": "proxsuite", "osqp": "osqp",
+             "clarabel": "clarabel"}
+
+
+def _solver(options: tuple[str, ...]):
+    pick = choice(options)
+
+    def check(v: Any, key: str) -> str:
+        name = pick(v, key)
+        package = _PACKAGES.get(name)
+        if package is not None and importlib.util.find_spec(package) is None:
+            raise Invalid(key, f"solver {name!r} needs the {package!r} package, which is not "
+                          f"installed (pip install 'formation-mj[solvers]')")
+        return name
+
+    return check
+
+
 _SCHEMA = {
     "safety_distance": _bounded(_MAX_DISTANCE, nonneg),
     "gamma": _bounded(_MAX_GAIN, positive),
@@ -91,8 +111,8 @@ _SCHEMA = {
     "leader_weight": _bounded(1e6, positive),
     "slack_penalty": _bounded(1e12, positive),
     "slack_quadratic": _bounded(1e12, positive),
-    "solver": choice(SOLVERS),
-    "large_solver": choice(SOLVERS[1:]),
+    "solver": _solver(SOLVERS),
+    "large_solver": _solver(SOLVERS[1:]),
     "gi_max_vars": _vars,
 }
 
