@@ -127,14 +127,14 @@ def key_specs() -> dict[str, KeySpec]:
     return {s.name: s for s in _SPECS}
 
 
-def controller_specs() -> dict[str, KeySpec]:
+def controller_specs(installed: bool = True) -> dict[str, KeySpec]:
     """The expectation keys registered controllers declare (their ``metrics``), by name.
 
     Each limits a per-robot metric of ``metrics.json``; a run of another
     controller has no such value and reports the row as not applicable.
     """
     out: dict[str, KeySpec] = {}
-    for key, (kind, ctrl, m) in registry.expectation_metrics().items():
+    for key, (kind, ctrl, m) in registry.expectation_metrics(installed).items():
         check = nonneg if m.expect_kind == "min" or m.unit in ("m", "rad/s", "s") else number
         if m.unit == "fraction":
             check = fraction
@@ -289,22 +289,29 @@ class _Specs:
 
     def __init__(self) -> None:
         self._own = key_specs()
+        self._builtin: dict[str, KeySpec] | None = None
         self._controllers: dict[str, KeySpec] | None = None
         self._used: dict[str, KeySpec] = {}
 
     def get(self, k: str) -> KeySpec | None:
         if k in self._own:
             return self._own[k]
-        if self._controllers is None:  # loads every registered controller, only now
-            self._controllers = controller_specs()
-        spec = self._controllers.get(k)
+        if self._builtin is None:  # the built-in controllers' and filters' keys, only now
+            self._builtin = controller_specs(installed=False)
+        spec = self._builtin.get(k)
+        if spec is None:
+            if self._controllers is None:  # every installed package's, only if needed
+                self._controllers = controller_specs()
+            spec = self._controllers.get(k)
         if spec is not None:
             self._used[k] = spec
         return spec
 
     def names(self, per_robot: bool = False) -> list[str]:
         own = [s.name for s in _SPECS if s.per_robot or not per_robot]
-        return own + sorted(self._controllers or {})
+        if self._controllers is None:  # a message lists every key: read them all
+            self._controllers = controller_specs()
+        return own + sorted(self._controllers)
 
     def used(self) -> tuple[KeySpec, ...]:
         return (*_SPECS, *self._used.values())

@@ -108,9 +108,15 @@ def registered(kind: str = CONTROLLER) -> dict[str, Registered]:
     return out
 
 
-def names(kind: str = CONTROLLER) -> tuple[str, ...]:
-    """Registered names (controllers by default), built-ins first."""
+def names(kind: str = CONTROLLER, installed: bool = True) -> tuple[str, ...]:
+    """Registered names (controllers by default), built-ins first.
+
+    ``installed = False``: the built-ins only, without reading the installed
+    packages' entry points (which costs milliseconds per call).
+    """
     builtin = [n for n, _ in _builtin(kind)]
+    if not installed:
+        return tuple(builtin)
     return (*builtin, *sorted(n for n in registered(kind) if n not in builtin))
 
 
@@ -243,13 +249,13 @@ def parse_config(cls: Any, table: Mapping[str, Any], key: str) -> Any:
         raise Invalid(key, f"{type(exc).__name__}: {exc}") from None
 
 
-def expectation_metrics() -> dict[str, tuple[str, str, Any]]:
+def expectation_metrics(installed: bool = True) -> dict[str, tuple[str, str, Any]]:
     """``[expect]`` keys declared by the metrics of every registered controller and
     safety filter: key → (kind, its name, metric). One that fails to load contributes
-    nothing."""
+    nothing; ``installed = False``: the built-ins' only."""
     out: dict[str, tuple[str, str, Any]] = {}
     for kind in (CONTROLLER, SAFETY):
-        for n in names(kind):
+        for n in names(kind, installed):
             try:
                 cls = load(n, kind=kind)
             except Invalid:

@@ -272,9 +272,9 @@ def _control(raw: Any) -> tuple[ControlConfig, dict[str, float]]:
             wheel_limits[role] = positive(sub.pop("wheel_speed_max"),
                                           f"control.{role}.wheel_speed_max")
             legacy[role] = sub
-    known = registry.names()
+    builtin = registry.names(installed=False)
     for k, v in raw.items():
-        if k not in known:
+        if k not in builtin and k not in (known := registry.names()):
             raise Invalid(f"control.{k}", f"unknown key (known keys here: controller, "
                           f"control_period, {', '.join(aliases)}; controller tables: "
                           f"{', '.join(known)})")
@@ -308,11 +308,11 @@ def _safety(raw: Any) -> SafetyConfig:
     raw = dict(raw)
     chosen = raw.pop("filter", NO_FILTER)
     chosen = NO_FILTER if chosen == NO_FILTER else name(chosen, "safety.filter")
-    known = registry.names(registry.SAFETY)
+    builtin = registry.names(registry.SAFETY, installed=False)
     tables: dict[str, Any] = {}
     for k, v in raw.items():
         key = f"safety.{k}"
-        if k not in known:
+        if k not in builtin and k not in (known := registry.names(registry.SAFETY)):
             raise Invalid(key, f"unknown key (known keys here: filter; filter tables: "
                           f"{', '.join(known)})")
         if not isinstance(v, dict):
