@@ -27,6 +27,13 @@ Keys written by ``--json`` (see README "Performance"):
     ratio, and the controller time per control step: everything in
     ``simulate`` but ``plant.step`` (reading the plant, the compiled control
     step, recording), metrics excluded.
+``safety``
+    The CBF safety filter (``[safety] filter = "cbf"``, default settings):
+    the paper scenario's closed loop with it over the same bare physics
+    (``paper_over_bare``, its spread over the repetitions), and the N = 3,
+    10, 30, 100 cases with it (``scaling``: ratio and spread); every entry
+    with ``filter_us_per_step``, the wall time of the filter's calls per
+    control step.
 ``jit_warmup_s``
     The process's first (short) simulate, before any repetition: loading
     the numba-compiled kernels from their cache, or compiling them on a
@@ -106,8 +113,9 @@ class _TimedPlant:
         self.step_s += time.perf_counter() - t0
 
 
-def closed_loop(sc: Scenario) -> tuple[float, float, float]:
-    """(seconds for simulate + metrics, of it in plant.step, of it in compute_metrics)."""
+def closed_loop(sc: Scenario) -> tuple[float, float, float, float]:
+    """(seconds for simulate + metrics, of it in plant.step, of it in compute_metrics,
+    of it in the safety filter's calls)."""
     import dataclasses
 
     from formation_mj.simulation import prepare
@@ -117,7 +125,7 @@ def closed_loop(sc: Scenario) -> tuple[float, float, float]:
     timed = _TimedPlant(prep.plant)
     res = run(dataclasses.replace(prep, plant=timed))
     s = res.seconds
-    return s["simulate"] + s["metrics"], timed.step_s, s["metrics"]
+    return s["simulate"] + s["metrics"], timed.step_s, s["metrics"], res.record.safety_s
 
 
 def with_sinks(sc: Scenario, out: Path) -> tuple[float, float]:
@@ -188,7 +196,8 @@ def fuzzy_numbers(n_inputs: int, batch: int, n_sk: int, seed: int = 0) -> dict[s
     }
 
 
-def scaling_scenario(n: int, duration: float, seed: int = 0) -> Scenario:
+def scaling_scenario(n: int, duration: float, seed: int = 0,
+                     safety: str | None = None) -> Scenario:
     """A leader and ``n - 1`` followers in a grid formation beside ``2n`` obstacles.
 
     The formation is ``ceil(sqrt(n-1))`` slots wide (0.8 m apart, as the
@@ -197,7 +206,7 @@ def scaling_scenario(n: int, duration: float, seed: int = 0) -> Scenario:
     bands along both sides of the formation's corridor, so every robot's
     nearest-obstacle and neighbour queries are real work while the run stays
     a formation run (no pile-up that would make the physics, not the
-    controllers, the cost).
+    controllers, the cost). ``safety`` names a safety filter to run.
     """
     nf = n - 1
     width = max(1, math.ceil(math.sqrt(nf)))
@@ -220,9 +229,14 @@ def scaling_scenario(n: int, duration: float, seed: int = 0) -> Scenario:
         "path": {"start": [0.0, 0.0], "goal": [length, 0.0]},
         "leader": {"start": [0.0, 0.0, 0.0]},
         "followers": followers,
+        # The library's gains: with the paper's own (bang-bang on the wheel limits)
+        # the grid piles up (measured: 116 contact events at N = 30).
+        "control": {"cosic2013": {"preset": "smooth"}},
         "obstacles": [{"center": c.tolist(), "radius": float(r)}
                       for c, r in zip(centres, radii, strict=True)],
     }
+    if safety is not None:
+        raw["safety"] = {"filter": safety}
     return parse_scenario(raw, f"<scaling {n}>")
 
 
@@ -240,6 +254,47 @@ def scaling(ns: tuple[int, ...], duration: float, reps: int) -> list[dict[str, A
             "n_robots": n, "n_obstacles": 2 * n, "sim_time_s": duration,
             "bare_s": bare, "closed_loop_s": loop, "ratio": loop / bare,
             "controller_us_per_step": ctrl / sc.n_steps * 1e6,
+        })
+    return out
+
+
+def _spread(values: list[float]) -> list[float]:
+    return [min(values), max(values)]
+
+
+def safety_filter(paper: Scenario, bare: float, ns: tuple[int, ...], duration: float,
+                  reps: int, name: str = "cbf") -> dict[str, Any]:
+    """The closed loop with the safety filter ``name``: paper scenario and scaling cases.
+
+    Each case's bare physics is measured again beside it, so every ratio is
+    one of two numbers taken in the same stretch of machine time.
+    """
+    sc = parse_scenario_like(paper, {"safety.filter": name})
+    closed_loop(sc)  # the filter's kernels: loaded (or compiled) outside the timing
+    runs = [closed_loop(sc) for _ in range(reps)]
+    bares = [bare_seconds(paper) for _ in range(reps)]
+    ratios = [r[0] / b for r, b in zip(runs, bares, strict=True)]
+    out: dict[str, Any] = {
+        "filter": name,
+        "paper_closed_loop_s": statistics.median(r[0] for r in runs),
+        "paper_over_bare": statistics.median(ratios),
+        "paper_over_bare_spread": _spread(ratios),
+        "paper_filter_us_per_step": statistics.median(r[3] for r in runs) / sc.n_steps * 1e6,
+        "scaling": [],
+    }
+    for n in ns:
+        case = scaling_scenario(n, duration, safety=name)
+        runs = [closed_loop(case) for _ in range(reps)]
+        bares = [bare_seconds(case) for _ in range(reps)]
+        ratios = [r[0] / b for r, b in zip(runs, bares, strict=True)]
+        filt = [r[3] / case.n_steps * 1e6 for r in runs]
+        out["scaling"].append({
+            "n_robots": n, "sim_time_s": duration,
+            "bare_s": statistics.median(bares),
+            "closed_loop_s": statistics.median(r[0] for r in runs),
+            "ratio": statistics.median(ratios), "ratio_spread": _spread(ratios),
+            "filter_us_per_step": statistics.median(filt),
+            "filter_us_per_step_spread": _spread(filt),
         })
     return out
 
@@ -327,6 +382,8 @@ def run_bench(quick: bool) -> dict[str, Any]:
     result["controllers"] = controllers(paper, bare, reps)
     ns = (3, 10) if quick else (3, 10, 30, 100)
     result["scaling"] = scaling(ns, duration=4.0 if quick else 20.0, reps=1 if quick else 3)
+    result["safety"] = safety_filter(paper, bare, ns, duration=4.0 if quick else 20.0,
+                                     reps=2 if quick else 3)
     result["peak_rss_mb"] = peak_rss_mb(10 if quick else 100, 5.0 if quick else 60.0)
     result["peak_rss_case"] = {"n_robots": 10 if quick else 100,
                                "sim_time_s": 5.0 if quick else 60.0}
@@ -371,6 +428,17 @@ def print_table(r: dict[str, Any]) -> None:
         t.add_row(f"scaling N={s['n_robots']}: ratio, ctrl us/step",
                   f"{s['ratio']:.2f}, {s['controller_us_per_step']:.0f}",
                   "<= 2.5 at 100" if s["n_robots"] == 100 else "")
+    f = r["safety"]
+    t.add_row(f"safety {f['filter']}: paper over bare (spread)",
+              f"{f['paper_over_bare']:.2f} ({f['paper_over_bare_spread'][0]:.2f}-"
+              f"{f['paper_over_bare_spread'][1]:.2f})", "<= 3.0")
+    t.add_row(f"safety {f['filter']}: paper filter us/step",
+              f"{f['paper_filter_us_per_step']:.0f}", "")
+    for s in f["scaling"]:
+        t.add_row(f"safety {f['filter']} N={s['n_robots']}: ratio (spread), filter us/step",
+                  f"{s['ratio']:.2f} ({s['ratio_spread'][0]:.2f}-{s['ratio_spread'][1]:.2f}),"
+                  f" {s['filter_us_per_step']:.0f}",
+                  "<= 3.5 at 100" if s["n_robots"] == 100 else "")
     for c in r["controllers"]:
         if "error" in c:
             t.add_row(f"controller {c['controller']}", "error", c["error"][:40])
