@@ -85,18 +85,19 @@ class _Progress:
 
 def _summary(metrics: dict[str, Any], out_dir: Path) -> None:
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     def fmt(v: Any, digits: int = 3) -> str:
         return "-" if v is None else f"{v:.{digits}f}"
 
-    table = Table(title=f"{metrics['scenario']} on the {metrics['plant']} plant "
-                  f"({metrics['controller_label']})")
+    table = Table(title=escape(f"{metrics['scenario']} on the {metrics['plant']} plant "
+                               f"({metrics['controller_label']})"))
     for col in ("robot", "rms track [m]", "max track [m]", "formation [m]",
                 "min clearance [m]", "saturated", "path [m]"):
         table.add_column(col, justify="right")
     for name, r in metrics["robots"].items():
-        table.add_row(name, fmt(r["rms_tracking_error_m"]), fmt(r["max_tracking_error_m"]),
+        table.add_row(escape(name), fmt(r["rms_tracking_error_m"]), fmt(r["max_tracking_error_m"]),
                       fmt(r.get("rms_formation_error_m")), fmt(r["min_obstacle_clearance_m"]),
                       f"{100 * (r['saturation_fraction'] or 0):.0f} %",
                       fmt(r["path_length_m"], 2))
@@ -113,12 +114,12 @@ def _summary(metrics: dict[str, Any], out_dir: Path) -> None:
     if safety is not None:
         bad = safety.get("infeasible_steps")
         colour = "red" if bad else "green"
-        console.print(f"safety filter {safety['label']}: [{colour}]"
+        console.print(f"safety filter {escape(safety['label'])}: [{colour}]"
                       f"{'?' if bad is None else bad} infeasible step(s)[/{colour}]; "
                       f"{metrics['safety_us_per_step']:.0f} µs per step")
     if not metrics["completed"]:
-        console.print(f"[red]run failed:[/red] {metrics['failure']}")
-    console.print(f"wrote {out_dir}/")
+        console.print(f"[red]run failed:[/red] {escape(str(metrics['failure']))}")
+    console.print(f"wrote {escape(str(out_dir))}/")
 
 
 #: Bad input to a command: one line naming the file or option (exit 2).
@@ -266,6 +267,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep_parser(sub)
     add_compare_parser(sub)
+    from formation_mj.tools.leaderboard import add_parser as add_leaderboard_parser
+
+    add_leaderboard_parser(sub)
     from formation_mj.tools.bench import add_parser as add_bench_parser
 
     add_bench_parser(sub)

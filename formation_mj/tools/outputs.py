@@ -43,6 +43,13 @@ KNOWN_OUTPUTS: frozenset[str] = frozenset({
 SWEEP_OUTPUTS = re.compile(
     r"(sweep\.json|results\.parquet|summary\.md|pareto\.png|\.results\.parquet\.\d+\.tmp"
     r"|parts/|parts/[0-9a-f]{20}\.json|parts/\.[0-9a-f]{20}\.json\.\d+\.tmp)")
+#: What a leaderboard folder holds besides its marker (it grows like a sweep's).
+LEADERBOARD_OUTPUTS = re.compile(
+    r"(leaderboard\.json|results\.parquet|leaderboard\.md|tradeoff\.png"
+    r"|\.results\.parquet\.\d+\.tmp"
+    r"|parts/|parts/[0-9a-f]{20}\.json|parts/\.[0-9a-f]{20}\.json\.\d+\.tmp)")
+#: The folders that grow a part per finished run, and what each owns.
+_GROWING = {"sweep": SWEEP_OUTPUTS, "leaderboard": LEADERBOARD_OUTPUTS}
 #: How many unknown files an error message names.
 _SHOWN = 3
 
@@ -90,15 +97,16 @@ def foreign_files(folder: Path, kind: str = "run") -> list[str]:
     (or, without a marker, whose every file has a :data:`KNOWN_OUTPUTS` name,
     no deeper than one subfolder). A ``kind="sweep"`` folder, which grows a
     part file per finished run, owns what :data:`SWEEP_OUTPUTS` matches, and
-    only a sweep folder (or an empty one) may hold a sweep.
+    only a sweep folder (or an empty one) may hold a sweep; the same for
+    ``kind="leaderboard"`` (:data:`LEADERBOARD_OUTPUTS`).
     """
     entries = sorted(_walk(folder))
     marker = read_marker(folder)
-    if kind == "sweep":
-        if marker is not None and marker.get("kind") != "sweep":
+    if kind in _GROWING:
+        if marker is not None and marker.get("kind") != kind:
             return entries
         owned = {MARKER} | (set(map(str, marker["files"])) if marker is not None else set())
-        return [e for e in entries if e not in owned and not SWEEP_OUTPUTS.fullmatch(e)]
+        return [e for e in entries if e not in owned and not _GROWING[kind].fullmatch(e)]
     if marker is not None:
         owned = {str(f) for f in marker["files"]} | {MARKER}
         return [e for e in entries if e not in owned]

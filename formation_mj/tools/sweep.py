@@ -65,7 +65,7 @@ import threading
 import time
 import tomllib
 import traceback
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -215,17 +215,19 @@ def _column(values: list[Any]) -> Any:
                          else v for v in values], type=pa.string())
 
 
-def results_table(rows: Sequence[Mapping[str, Any]], grid_keys: Sequence[str] = ()) -> Any:
+def results_table(rows: Sequence[Mapping[str, Any]], grid_keys: Sequence[str] = (),
+                  id_columns: Sequence[str] = ID_COLUMNS) -> Any:
     """A pyarrow Table of rows, sorted by ``run_id``.
 
-    Columns: :data:`ID_COLUMNS`, the grid keys, :data:`STATUS_COLUMNS`, then
-    the metric columns in alphabetical order (the same whatever the order in
-    which the runs finished or were read back). Missing values are nulls.
+    Columns: ``id_columns`` (:data:`ID_COLUMNS`), the grid keys,
+    :data:`STATUS_COLUMNS`, then the metric columns in alphabetical order
+    (the same whatever the order in which the runs finished or were read
+    back). Missing values are nulls.
     """
     import pyarrow as pa
 
     rows = sorted(rows, key=lambda r: r["run_id"])
-    fixed = (*ID_COLUMNS, *grid_keys, *STATUS_COLUMNS)
+    fixed = (*id_columns, *grid_keys, *STATUS_COLUMNS)
     names: dict[str, None] = dict.fromkeys(fixed)
     names.update(dict.fromkeys(sorted({k for r in rows for k in r} - set(fixed))))
     # A table that is None in some runs (``closest_obstacle`` of a run stopped at
@@ -313,10 +315,11 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-class _Bar:
+class Bar:
     """Rich progress bar: done / ok / failed / invalid / remaining (only on a TTY)."""
 
-    def __init__(self, total: int, done: Mapping[str, int], enabled: bool) -> None:
+    def __init__(self, total: int, done: Mapping[str, int], enabled: bool,
+                 title: str = "sweep") -> None:
         self._bar: Any = None
         self._counts = {s: done.get(s, 0) for s in STATUSES}
         if not enabled:
@@ -331,7 +334,7 @@ class _Bar:
         )
 
         self._bar = Progress(
-            TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
+            TextColumn(title), BarColumn(), MofNCompleteColumn(),
             TextColumn("ok {task.fields[ok]} · [red]failed {task.fields[failed]}[/red] · "
                        "[yellow]invalid {task.fields[invalid]}[/yellow] · "
                        "remaining {task.fields[remaining]}"),
@@ -468,21 +471,24 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
     counts = {s: 0 for s in STATUSES}
     for o in outcomes.values():
         counts[o["status"]] += 1
-    bar = _Bar(len(runs), counts, enabled=progress and bool(todo))
+    bar = Bar(len(runs), counts, enabled=progress and bool(todo))
     stop = StopFlag()
     try:
         with stop.armed():
+            def task(r: RunSpec) -> tuple[Any, ...]:
+                return sweep.scenario_text, str(sweep.scenario_path), r.plant, r.overrides
+
             if todo and stop.signum is None and client is not None:
-                _execute(client, sweep, todo, parts, outcomes, result, bar, stop)
+                execute(client, todo, task, parts, outcomes, result, bar, stop)
             elif todo and stop.signum is None:
                 with dask_client(workers, scheduler) as own:
-                    _execute(own, sweep, todo, parts, outcomes, result, bar, stop)
+                    execute(own, todo, task, parts, outcomes, result, bar, stop)
             result.interrupted = stop.signum
     finally:
         bar.close()
         rows = [make_row(r, outcomes[r.key]) for r in runs if r.key in outcomes]
         result.counts = {s: sum(1 for r in rows if r["status"] == s) for s in STATUSES}
-        _write_results(out, results_table(rows, sweep.grid_keys))
+        write_results(out, results_table(rows, sweep.grid_keys))
     if report and result.interrupted is None:
         from formation_mj.tools.sweep_report import write_report
 
@@ -492,17 +498,24 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
     return result
 
 
-def _execute(client: Any, sweep: Sweep, todo: Sequence[RunSpec], parts: Path,
-             outcomes: dict[str, dict[str, Any]], result: SweepResult, bar: _Bar,
-             stop: StopFlag) -> None:
-    """Submit ``todo`` and store each outcome as it arrives, until done or stopped."""
+def execute(client: Any, todo: Sequence[Any], task: Callable[[Any], tuple[Any, ...]],
+            parts: Path, outcomes: dict[str, dict[str, Any]], result: Any, bar: Bar,
+            stop: StopFlag) -> None:
+    """Submit ``todo`` and store each outcome as it arrives, until done or stopped.
+
+    Each run (with ``run_id``, ``key``, ``plant``, ``seed``, ``overrides``)
+    becomes one :func:`run_one` task with the arguments ``task(run)``; its
+    outcome is stored as a part (:func:`write_part`), in ``outcomes`` by
+    key, and its id appended to ``result.executed``. Also used by
+    ``formation-mj leaderboard``.
+    """
     from distributed import as_completed
 
-    by_key: dict[str, RunSpec] = {}
+    by_key: dict[str, Any] = {}
     futures = []
     for r in todo:
-        fut = client.submit(run_one, sweep.scenario_text, str(sweep.scenario_path), r.plant,
-                            r.overrides, key=f"formation-mj-{r.run_id}-{r.key}", pure=False)
+        fut = client.submit(run_one, *task(r), key=f"formation-mj-{r.run_id}-{r.key}",
+                            pure=False)
         by_key[fut.key] = r
         futures.append(fut)
     ac = as_completed(futures)
@@ -530,7 +543,8 @@ def _execute(client: Any, sweep: Sweep, todo: Sequence[RunSpec], parts: Path,
         client.cancel([f for f in futures if not f.done()], force=True)
 
 
-def _write_results(out: Path, table: Any) -> None:
+def write_results(out: Path, table: Any) -> None:
+    """``results.parquet`` in ``out``, replaced atomically (zstd)."""
     import pyarrow.parquet as pq
 
     tmp = out / f".results.parquet.{os.getpid()}.tmp"

@@ -1,0 +1,759 @@
+"""``formation-mj leaderboard``: controllers × safety filters × scenarios × plants × seeds.
+
+A leaderboard file (``BENCH.toml``) names what to hold against each other::
+
+    controllers = ["cosic2013", "orca"]     # registered names, or tables (below)
+    safety = ["none", "cbf"]                # "none" or registered filters, or tables
+    scenarios = ["../scenarios"]            # files or folders, relative to this file
+    plants = ["mujoco"]                     # default ["mujoco"]
+    seeds = 2                               # a count (0..N-1) or a list; default 1
+
+    [set]                                   # optional: --set overrides for every run
+    "noise.position_std" = 0.005
+
+A controller or filter may be a table instead of a name: ``{name = "cosic2013",
+label = "cosic2013 (scale)", set = {"control.cosic2013.saturation" = "scale"},
+optional = true}`` (``label`` names the configuration in the outputs; ``set``
+holds dotted scenario keys for its runs only; an ``optional`` entry whose name
+is not registered is left out and listed as such, e.g. a plug-in that may not
+be installed). A *configuration* is one controller with one filter; every
+configuration runs every scenario on every plant with every seed. The
+board's controller and filter replace a scenario's own ``[control]
+controller`` and ``[safety] filter``; its other settings (a scenario's gains,
+noise, ``[expect]``) stay.
+
+The runs go through the machinery of ``formation-mj sweep``
+(:mod:`formation_mj.tools.sweep`): dask.distributed workers (``--workers``
+or ``--scheduler``), one durable part per finished run keyed by its content
+(re-running resumes; results do not depend on the number of workers), and a
+failed run is a row with its error, not the end of the board.
+
+Outputs in ``--out``:
+
+* ``results.parquet``: one row per run: ``run_id``, ``run_key``,
+  ``config`` (index), ``label``, ``controller``, ``safety``, ``scenario``
+  (file stem), ``seed``, ``plant``, ``status``, ``error``, ``success``,
+  ``robot_robot_contacts``, ``robot_obstacle_contacts`` and every metric
+  flattened as in a sweep (``worst.*`` columns included).
+* ``leaderboard.md``: one row per configuration (:func:`summarise`).
+* ``tradeoff.png``: RMS formation error against the smallest robot gap, one
+  marker per configuration and plant.
+* ``leaderboard.json``: the resolved file: configurations, scenarios, runs.
+
+A run *succeeds* when it completed, reached the goal and had no robot–robot
+and no robot–obstacle contact event (MuJoCo contacts on the MuJoCo plant,
+footprint overlaps on the kinematic one).
+
+Exit status: 0 every run ok (completed; success is what the table reports),
+1 some run failed or was invalid, 2 an invalid leaderboard file or option
+(naming the file and the key; nothing is written), 128 + signal number when
+interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import signal
+import statistics
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from formation_mj.scenario import PLANTS, ScenarioError, library, parse_scenario, registry
+from formation_mj.scenario.params import NO_FILTER
+from formation_mj.scenario.schema import parse_toml, read_text_file
+from formation_mj.tools.outputs import atomic_write
+from formation_mj.tools.signals import StopFlag
+from formation_mj.tools.sweep import (
+    STATUSES,
+    Bar,
+    dask_client,
+    default_workers,
+    execute,
+    flatten_metrics,
+    read_parts,
+    results_table,
+    write_results,
+)
+from formation_mj.tools.sweep_spec import RESERVED_KEYS, run_key
+
+#: Top-level keys of a leaderboard file.
+BOARD_KEYS: tuple[str, ...] = ("controllers", "safety", "scenarios", "plants", "seeds", "set")
+#: Keys of a controller or filter table.
+ENTRY_KEYS: tuple[str, ...] = ("name", "label", "set", "optional")
+#: Scenario keys the board sets itself (not in [set] or an entry's set).
+BOARD_SET_KEYS: tuple[str, ...] = (*RESERVED_KEYS, "control.controller", "safety.filter")
+#: Leading columns of ``results.parquet``.
+ID_COLUMNS: tuple[str, ...] = ("run_id", "run_key")
+CONFIG_COLUMNS: tuple[str, ...] = ("config", "label", "controller", "safety", "scenario")
+#: Most runs a board may have (a typo such as ``seeds = 100000`` is refused up front).
+MAX_RUNS = 100_000
+
+
+# --------------------------------------------------------------------------
+# The file.
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A controller or safety filter of the board: registered name, label, own overrides."""
+
+    name: str
+    label: str
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclass(frozen=True)
+class Config:
+    """One controller with one safety filter (index: position in the board)."""
+
+    index: int
+    controller: Entry
+    safety: Entry
+
+    @property
+    def label(self) -> str:
+        if self.safety.name == NO_FILTER:
+            return self.controller.label
+        return f"{self.controller.label} + {self.safety.label}"
+
+    @property
+    def overrides(self) -> tuple[tuple[str, Any], ...]:
+        return (("control.controller", self.controller.name),
+                ("safety.filter", self.safety.name),
+                *self.controller.overrides, *self.safety.overrides)
+
+
+@dataclass(frozen=True)
+class BoardScenario:
+    """A scenario file of the board: its stem, path, text and the text's hash."""
+
+    name: str
+    path: Path
+    text: str
+    sha256: str
+
+
+@dataclass(frozen=True)
+class BoardRun:
+    """One run: configuration × scenario × plant × seed (see :class:`Leaderboard.runs`)."""
+
+    run_id: str
+    key: str
+    config: int
+    scenario: int
+    plant: str
+    seed: int
+    overrides: tuple[tuple[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class Leaderboard:
+    """A validated leaderboard file (build with :func:`load_leaderboard`)."""
+
+    source: str
+    configs: tuple[Config, ...]
+    scenarios: tuple[BoardScenario, ...]
+    plants: tuple[str, ...]
+    seeds: tuple[int, ...]
+    fixed: tuple[tuple[str, Any], ...]
+    left_out: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def inputs(self) -> tuple[Path, ...]:
+        return (Path(self.source), *(s.path for s in self.scenarios))
+
+    def runs(self) -> list[BoardRun]:
+        """Every run, sorted by id (configuration, scenario, plant, seed)."""
+        wc = len(str(max(len(self.configs) - 1, 0)))
+        ws = len(str(max(self.seeds)))
+        out = []
+        for c in self.configs:
+            for si, sc in enumerate(self.scenarios):
+                for plant in self.plants:
+                    for seed in self.seeds:
+                        ov = (*self.fixed, *c.overrides, ("seed", seed))
+                        out.append(BoardRun(f"c{c.index:0{wc}d}-{sc.name}-{plant}-s{seed:0{ws}d}",
+                                            run_key(sc.sha256, plant, ov), c.index, si, plant,
+                                            seed, ov))
+        return sorted(out, key=lambda r: r.run_id)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "leaderboard": self.source,
+            "configs": [{"config": c.index, "label": c.label, "controller": c.controller.name,
+                         "safety": c.safety.name, "overrides": dict(c.overrides[2:])}
+                        for c in self.configs],
+            "left_out": [{"entry": e, "why": why} for e, why in self.left_out],
+            "scenarios": [{"name": s.name, "file": str(s.path), "sha256": s.sha256}
+                          for s in self.scenarios],
+            "plants": list(self.plants), "seeds": list(self.seeds), "set": dict(self.fixed),
+            "runs": [{"run_id": r.run_id, "run_key": r.key, "config": r.config,
+                      "scenario": self.scenarios[r.scenario].name, "plant": r.plant,
+                      "seed": r.seed} for r in self.runs()],
+        }
+
+
+def _type_name(v: Any) -> str:
+    return {bool: "boolean", int: "integer", float: "float", str: "string",
+            list: "array", dict: "table"}.get(type(v), type(v).__name__)
+
+
+def _flatten(raw: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    out: list[tuple[str, Any]] = []
+    for k, v in raw.items():
+        if isinstance(v, dict):
+            out.extend(_flatten(v, f"{prefix}{k}."))
+        else:
+            out.append((f"{prefix}{k}", v))
+    return out
+
+
+def _overrides(src: str, where: str, raw: Any) -> tuple[tuple[str, Any], ...]:
+    """A ``set`` table as (dotted key, value) pairs, the board's own keys refused."""
+    if not isinstance(raw, dict):
+        raise ScenarioError(src, where, f"expected a table of dotted scenario keys, got "
+                            f"{_type_name(raw)} {raw!r}")
+    pairs = _flatten(raw)
+    for key, value in pairs:
+        if key in BOARD_SET_KEYS:
+            raise ScenarioError(src, f"{where}.{key}", "set by the leaderboard itself "
+                                "(controllers, safety, plants, seeds), not here")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ScenarioError(src, f"{where}.{key}", f"must be finite, got {value!r}")
+    return tuple(pairs)
+
+
+def _entries(src: str, raw: dict[str, Any], key: str, kind: str,
+             left_out: list[tuple[str, str]]) -> list[Entry]:
+    """The controllers (or filters) of the board, each checked against its registry."""
+    items = raw.get(key)
+    if items is None:
+        if kind == registry.SAFETY:
+            return [Entry(NO_FILTER, NO_FILTER)]
+        raise ScenarioError(src, key, "required key is missing")
+    if not isinstance(items, list) or not items:
+        raise ScenarioError(src, key, f"expected a non-empty array of names or tables, got "
+                            f"{_type_name(items)} {items!r}")
+    known = registry.names(kind)
+    out: list[Entry] = []
+    for i, item in enumerate(items):
+        where = f"{key}[{i + 1}]"
+        if isinstance(item, str):
+            item = {"name": item}
+        if not isinstance(item, dict):
+            raise ScenarioError(src, where, f"expected a name or a table, got "
+                                f"{_type_name(item)} {item!r}")
+        for k in item:
+            if k not in ENTRY_KEYS:
+                raise ScenarioError(src, f"{where}.{k}", f"unknown key (known keys here: "
+                                    f"{', '.join(ENTRY_KEYS)})")
+        name = item.get("name")
+        if not isinstance(name, str) or not name:
+            raise ScenarioError(src, f"{where}.name", f"expected a registered name, got "
+                                f"{_type_name(name)} {name!r}")
+        optional = item.get("optional", False)
+        if not isinstance(optional, bool):
+            raise ScenarioError(src, f"{where}.optional", f"expected true or false, got "
+                                f"{_type_name(optional)} {optional!r}")
+        if not (name in known or (kind == registry.SAFETY and name == NO_FILTER)):
+            if optional:
+                left_out.append((f"{key} {name}", "not registered here (see "
+                                 "`formation-mj controllers`)"))
+                continue
+            extra = " or none" if kind == registry.SAFETY else ""
+            raise ScenarioError(src, where, f"unknown {kind} {name!r} (registered: "
+                                f"{', '.join(known)}{extra}; see `formation-mj controllers`)")
+        label = item.get("label", name)
+        if not isinstance(label, str) or not label.strip():
+            raise ScenarioError(src, f"{where}.label", f"expected a non-empty string, got "
+                                f"{_type_name(label)} {label!r}")
+        out.append(Entry(name, label.strip(), _overrides(src, f"{where}.set",
+                                                          item.get("set", {}))))
+    if not out:
+        raise ScenarioError(src, key, "every entry is optional and none is registered")
+    return out
+
+
+def _scenario_files(src: str, raw: dict[str, Any]) -> list[BoardScenario]:
+    items = raw.get("scenarios")
+    if items is None:
+        raise ScenarioError(src, "scenarios", "required key is missing")
+    if not isinstance(items, list) or not items or not all(isinstance(x, str) for x in items):
+        raise ScenarioError(src, "scenarios", f"expected a non-empty array of files or "
+                            f"folders, got {_type_name(items)} {items!r}")
+    base = Path(src).parent
+    files: list[Path] = []
+    for i, item in enumerate(items):
+        where = f"scenarios[{i + 1}]"
+        p = Path(os.path.normpath(base / item))
+        if not p.exists() and len(Path(item).parts) == 1:
+            named = library.resolve(item)  # a library scenario by name
+            p = named if named.exists() else p
+        if p.is_dir():
+            found = sorted(p.glob("*.toml"))
+            if not found:
+                raise ScenarioError(src, where, f"{p}: no *.toml scenario in this folder")
+            files.extend(found)
+        elif p.exists():
+            files.append(p)
+        else:
+            raise ScenarioError(src, where, f"{p}: no such file or folder")
+    out: list[BoardScenario] = []
+    seen: dict[str, Path] = {}
+    for f in files:
+        if f.stem in seen:
+            if seen[f.stem].resolve() == f.resolve():
+                continue
+            raise ScenarioError(src, "scenarios", f"two scenario files named {f.name}: "
+                                f"{seen[f.stem]} and {f} (the stem names the runs)")
+        seen[f.stem] = f
+        try:
+            text = read_text_file(f)
+        except ScenarioError as exc:
+            raise ScenarioError(src, "scenarios", f"{f}: {exc.problem}") from None
+        out.append(BoardScenario(f.stem, f, text, hashlib.sha256(text.encode()).hexdigest()))
+    return out
+
+
+def _plants_seeds(src: str, raw: dict[str, Any]) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    plants = raw.get("plants", ["mujoco"])
+    if (not isinstance(plants, list) or not plants
+            or not all(isinstance(x, str) for x in plants)):
+        raise ScenarioError(src, "plants", f"expected a non-empty array of plant names, got "
+                            f"{_type_name(plants)} {plants!r}")
+    for x in plants:
+        if x not in PLANTS:
+            raise ScenarioError(src, "plants", f"unknown plant {x!r} (known: "
+                                f"{', '.join(PLANTS)})")
+    if len(set(plants)) != len(plants):
+        raise ScenarioError(src, "plants", f"duplicate plant in {plants!r}")
+    seeds = raw.get("seeds", 1)
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        if not 1 <= seeds <= MAX_RUNS:
+            raise ScenarioError(src, "seeds", f"must be in 1..{MAX_RUNS} (the number of "
+                                f"seeds), got {seeds}")
+        return tuple(plants), tuple(range(seeds))
+    if (isinstance(seeds, list) and seeds and len(seeds) <= MAX_RUNS
+            and all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**63
+                    for s in seeds)):
+        if len(set(seeds)) != len(seeds):
+            raise ScenarioError(src, "seeds", f"duplicate seed in {seeds!r}")
+        return tuple(plants), tuple(seeds)
+    raise ScenarioError(src, "seeds", f"expected a count >= 1 or a non-empty array of "
+                        f"distinct integers >= 0, got {_type_name(seeds)} {seeds!r}")
+
+
+def load_leaderboard(path: str | Path) -> Leaderboard:
+    """Read and validate a leaderboard file (see the module docstring).
+
+    Every check that needs no simulation is done here: the file's keys and
+    types, every controller and filter against the registries, every
+    scenario file, and every configuration with every scenario on every
+    plant (the scenario must accept the overrides).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the leaderboard file (or a scenario file), the key and the problem.
+    """
+    p = Path(path)
+    src = str(p)
+    raw = parse_toml(read_text_file(p), src)
+    for k in raw:
+        if k not in BOARD_KEYS:
+            raise ScenarioError(src, k, f"unknown key (known keys: {', '.join(BOARD_KEYS)})")
+    left_out: list[tuple[str, str]] = []
+    controllers = _entries(src, raw, "controllers", registry.CONTROLLER, left_out)
+    filters = _entries(src, raw, "safety", registry.SAFETY, left_out)
+    scenarios = _scenario_files(src, raw)
+    plants, seeds = _plants_seeds(src, raw)
+    fixed = _overrides(src, "set", raw.get("set", {}))
+    configs = tuple(Config(i, c, f) for i, (c, f) in
+                    enumerate((c, f) for c in controllers for f in filters))
+    n_runs = len(configs) * len(scenarios) * len(plants) * len(seeds)
+    if n_runs > MAX_RUNS:
+        raise ScenarioError(src, "seeds", f"the board would make {n_runs} runs (at most "
+                            f"{MAX_RUNS})")
+    board = Leaderboard(src, configs, tuple(scenarios), plants, seeds, fixed,
+                        tuple(left_out))
+    _check(board, controllers, filters)
+    return board
+
+
+def _check(board: Leaderboard, controllers: Sequence[Entry], filters: Sequence[Entry]) -> None:
+    """Every scenario takes [set], every entry's overrides and every configuration."""
+    import tomllib
+
+    src = board.source
+    fixed = dict(board.fixed)
+
+    def parse(sc: BoardScenario, plant: str, ov: Mapping[str, Any]) -> None:
+        parse_scenario(tomllib.loads(sc.text), str(sc.path), plant=plant, overrides=dict(ov))
+
+    for sc in board.scenarios:
+        try:
+            parse(sc, board.plants[0], {})
+        except ScenarioError as exc:
+            raise ScenarioError(src, "scenarios", str(exc)) from None
+        for plant in board.plants:
+            try:
+                parse(sc, plant, fixed)
+            except ScenarioError as exc:
+                raise ScenarioError(src, f"set.{exc.key}" if exc.key in fixed else "set",
+                                    f"rejected by {sc.path} ({exc.problem})") from None
+        for key, entries in (("controllers", controllers), ("safety", filters)):
+            setting = "control.controller" if key == "controllers" else "safety.filter"
+            for i, e in enumerate(entries):
+                try:
+                    parse(sc, board.plants[0], {**fixed, setting: e.name, **dict(e.overrides)})
+                except ScenarioError as exc:
+                    raise ScenarioError(src, f"{key}[{i + 1}]", f"{e.label}: rejected by "
+                                        f"{sc.path} ({exc.key}: {exc.problem})") from None
+        for c in board.configs:
+            try:
+                parse(sc, board.plants[0], {**fixed, **dict(c.overrides)})
+            except ScenarioError as exc:
+                raise ScenarioError(src, "controllers", f"configuration {c.label!r}: "
+                                    f"rejected by {sc.path} ({exc.key}: {exc.problem})"
+                                    ) from None
+
+
+# --------------------------------------------------------------------------
+# Rows and the summary.
+
+
+def _contacts(metrics: Mapping[str, Any]) -> tuple[int, int]:
+    robots = set(metrics.get("robots", {}))
+    events = metrics.get("contacts", [])
+    rr = sum(1 for c in events if c["a"] in robots and c["b"] in robots)
+    return rr, len(events) - rr
+
+
+def make_row(board: Leaderboard, run: BoardRun, outcome: Mapping[str, Any]) -> dict[str, Any]:
+    """One ``results.parquet`` row (see the module docstring)."""
+    c = board.configs[run.config]
+    row: dict[str, Any] = {
+        "run_id": run.run_id, "run_key": run.key, "config": c.index, "label": c.label,
+        "controller": c.controller.name, "safety": c.safety.name,
+        "scenario": board.scenarios[run.scenario].name, "seed": run.seed, "plant": run.plant,
+        "status": outcome["status"], "error": outcome["error"],
+    }
+    m = outcome.get("metrics")
+    if m:
+        rr, ro = _contacts(m)
+        row.update({"robot_robot_contacts": rr, "robot_obstacle_contacts": ro,
+                    "success": bool(m["completed"] and m["reached_goal"] and rr == 0
+                                    and ro == 0)})
+        for k, v in flatten_metrics(m).items():
+            row[f"metrics.{k}" if k in row else k] = v
+    else:
+        row["success"] = False
+    return row
+
+
+#: The leaderboard's columns: (key, header, how it is formatted).
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("label", "configuration"), ("plant", "plant"), ("runs", "runs"),
+    ("success_rate", "success"), ("contacts_per_run", "contacts / run"),
+    ("min_robot_gap_m", "min robot gap [m]"),
+    ("min_obstacle_clearance_m", "min obstacle clearance [m]"),
+    ("rms_tracking_error_m", "RMS tracking [m]"), ("rms_formation_error_m", "RMS formation [m]"),
+    ("goal_time_s", "time to goal [s]"), ("saturation_fraction", "saturated"),
+    ("controller_us_per_step", "controller [µs/step]"),
+    ("safety_us_per_step", "filter [µs/step]"),
+    ("safety_infeasible_steps", "infeasible steps"),
+)
+
+
+def _mean(values: Sequence[float | None]) -> float | None:
+    xs = [v for v in values if v is not None]
+    return statistics.fmean(xs) if xs else None
+
+
+def summarise(board: Leaderboard, rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One entry per configuration and plant, over its runs (all scenarios and seeds).
+
+    ``success_rate`` and ``contacts_per_run`` (robot–robot plus robot–obstacle
+    events) are over every run, a failed one counting as no success; the
+    rest over the runs with metrics: the smallest ``min_robot_gap_m`` and
+    worst-robot obstacle clearance of any run, the mean over runs of the
+    worst robot's RMS tracking and RMS formation error, the median time to
+    goal of the runs that reached it (with how many did), the mean of the
+    worst robot's saturation fraction, the median controller and filter
+    wall time per control step, and the total infeasible filter steps.
+    """
+    out = []
+    for c in board.configs:
+        for plant in board.plants:
+            mine = [r for r in rows if r["config"] == c.index and r["plant"] == plant]
+            if not mine:
+                continue
+            measured = [r for r in mine if r.get("control_steps") is not None]
+
+            def col(name: str, rs: Sequence[Mapping[str, Any]] = measured) -> list[Any]:
+                return [r.get(name) for r in rs if r.get(name) is not None]
+
+            gaps, clear = col("min_robot_gap_m"), col("worst.min_obstacle_clearance_m")
+            goals = col("goal_time_s")
+            us, fus = col("controller_us_per_step"), col("safety_us_per_step")
+            infeasible = col("safety_infeasible_steps")
+            out.append({
+                "config": c.index, "label": c.label, "plant": plant, "runs": len(mine),
+                "ok": sum(1 for r in mine if r["status"] == "ok"),
+                "success": sum(1 for r in mine if r.get("success")),
+                "success_rate": sum(1 for r in mine if r.get("success")) / len(mine),
+                "contacts_per_run": statistics.fmean(
+                    (r.get("robot_robot_contacts") or 0) + (r.get("robot_obstacle_contacts") or 0)
+                    for r in mine),
+                "min_robot_gap_m": min(gaps) if gaps else None,
+                "min_obstacle_clearance_m": min(clear) if clear else None,
+                "rms_tracking_error_m": _mean(col("worst.rms_tracking_error_m")),
+                "rms_formation_error_m": _mean(col("worst.rms_formation_error_m")),
+                "goal_time_s": statistics.median(goals) if goals else None,
+                "reached_goal": len(goals),
+                "saturation_fraction": _mean(col("worst.saturation_fraction")),
+                "controller_us_per_step": statistics.median(us) if us else None,
+                "safety_us_per_step": statistics.median(fus) if fus else None,
+                "safety_infeasible_steps": sum(infeasible) if c.safety.name != NO_FILTER
+                else None,
+            })
+    return out
+
+
+def _fmt(key: str, v: Any, entry: Mapping[str, Any]) -> str:
+    if v is None:
+        return "-"
+    if key == "success_rate":
+        return f"{100 * v:.0f} % ({entry['success']}/{entry['runs']})"
+    if key == "saturation_fraction":
+        return f"{100 * v:.1f} %"
+    if key == "goal_time_s":
+        return f"{v:.2f} ({entry['reached_goal']}/{entry['runs']})"
+    if key in ("contacts_per_run",):
+        return f"{v:.1f}"
+    if key.endswith("_us_per_step"):
+        return f"{v:.0f}"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def markdown(board: Leaderboard, rows: Sequence[Mapping[str, Any]]) -> str:
+    """``leaderboard.md``: the table of :func:`summarise` and what was run."""
+    entries = summarise(board, rows)
+    head = [h for _, h in COLUMNS]
+    lines = [f"# Leaderboard: {board.source}", "",
+             f"{len(board.configs)} configuration(s) x {len(board.scenarios)} scenario(s) x "
+             f"{len(board.plants)} plant(s) x {len(board.seeds)} seed(s) = {len(rows)} runs "
+             f"(scenarios: {', '.join(s.name for s in board.scenarios)}; seeds: "
+             f"{', '.join(map(str, board.seeds))}"
+             + (f"; set: {', '.join(f'{k} = {v!r}' for k, v in board.fixed)}"
+                if board.fixed else "") + ").", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for e in entries:
+        lines.append("| " + " | ".join(_fmt(k, e.get(k), e) for k, _ in COLUMNS) + " |")
+    lines += ["", "Success: completed, reached the goal, no robot-robot and no robot-obstacle "
+              "contact event. Errors, saturation: the worst robot of each run, averaged over "
+              "runs; gaps and clearance: the smallest of any run; time to goal: median of the "
+              "runs that reached it (how many did); µs per control step: median over runs "
+              "(wall time of the controller's and the filter's calls, machine-dependent)."]
+    failed = [r for r in rows if r["status"] != "ok"]
+    if failed:
+        lines += ["", "## Runs that did not complete", ""]
+        for r in failed:
+            why = str(r.get("error") or "").splitlines()[0] if r.get("error") else ""
+            lines.append(f"- `{r['run_id']}` ({r['label']}, {r['scenario']}, {r['plant']}, "
+                         f"seed {r['seed']}): {r['status']}: {why}")
+    if board.left_out:
+        lines += ["", "## Left out", ""]
+        lines += [f"- {e}: {why}" for e, why in board.left_out]
+    return "\n".join(lines) + "\n"
+
+
+def tradeoff_png(board: Leaderboard, rows: Sequence[Mapping[str, Any]], path: Path) -> None:
+    """RMS formation error against the smallest robot gap, a marker per configuration."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    entries = summarise(board, rows)
+    fig, ax = plt.subplots(figsize=(9, 6), dpi=100)
+    markers = {"mujoco": "o", "kinematic": "s"}
+    cmap = plt.get_cmap("tab10")
+    for e in entries:
+        x, y = e["min_robot_gap_m"], e["rms_formation_error_m"]
+        if x is None or y is None:
+            continue
+        filled = e["success_rate"] == 1.0
+        colour = cmap(e["config"] % 10)
+        ax.scatter([x], [y], s=60 + 140 * e["success_rate"], marker=markers[e["plant"]],
+                   facecolors=colour if filled else "none", edgecolors=colour, linewidths=1.5,
+                   label=f"{e['label']} ({e['plant']}): success {100 * e['success_rate']:.0f} %")
+    ax.axvline(0.0, color="0.5", lw=0.8, ls="--")
+    ax.set_xlabel("smallest robot-robot footprint gap over the runs [m] (< 0: overlap)")
+    ax.set_ylabel("worst follower's RMS formation error, mean over runs [m]")
+    ax.set_title("Safety against formation keeping (filled: every run succeeded; "
+                 "size: success rate)", fontsize=10)
+    ax.grid(alpha=0.3)
+    if ax.collections:
+        ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+
+
+def write_report(out: Path, board: Leaderboard, rows: Sequence[Mapping[str, Any]]) -> None:
+    """``leaderboard.md`` and ``tradeoff.png`` (atomically)."""
+    atomic_write(out / "leaderboard.md", markdown(board, rows).encode())
+    tmp = out / f".tradeoff.{os.getpid()}.png"
+    tradeoff_png(board, rows, tmp)
+    os.replace(tmp, out / "tradeoff.png")
+
+
+# --------------------------------------------------------------------------
+# Running a board.
+
+
+@dataclass
+class BoardResult:
+    """What :func:`run_leaderboard` did (as :class:`formation_mj.tools.sweep.SweepResult`)."""
+
+    out_dir: Path
+    runs: list[BoardRun]
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    executed: list[str] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+    interrupted: int | None = None
+    wall_s: float = 0.0
+
+    @property
+    def remaining(self) -> int:
+        return len(self.runs) - sum(self.counts.values())
+
+
+def run_leaderboard(board: Leaderboard, out_dir: str | Path, workers: int | None = None,
+                    scheduler: str | None = None, progress: bool = False, client: Any = None,
+                    overwrite: bool = False) -> BoardResult:
+    """Run every run of ``board`` not already in ``out_dir`` and write the outputs.
+
+    As :func:`formation_mj.tools.sweep.run_sweep`: ``out_dir`` must be
+    absent, empty or a leaderboard folder (resumed), else ``overwrite``
+    starts afresh; the parts of finished runs are kept, so an interrupted
+    board resumes where it stopped.
+    """
+    import shutil
+
+    from formation_mj.tools.outputs import check_output_dir, write_marker
+
+    t0 = time.perf_counter()
+    out = check_output_dir(Path(out_dir), overwrite, inputs=board.inputs, kind="leaderboard")
+    if overwrite and out.exists():
+        shutil.rmtree(out)
+    runs = board.runs()
+    result = BoardResult(out, runs)
+    parts = out / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    for stale in parts.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+    atomic_write(out / "leaderboard.json",
+                 (json.dumps(board.to_json(), indent=2, allow_nan=False) + "\n").encode())
+    outcomes = read_parts(parts, runs)
+    result.skipped = [r.run_id for r in runs if r.key in outcomes]
+    todo = [r for r in runs if r.key not in outcomes]
+    counts = {s: 0 for s in STATUSES}
+    for o in outcomes.values():
+        counts[o["status"]] += 1
+    bar = Bar(len(runs), counts, enabled=progress and bool(todo), title="leaderboard")
+    stop = StopFlag()
+
+    def task(r: BoardRun) -> tuple[Any, ...]:
+        sc = board.scenarios[r.scenario]
+        return sc.text, str(sc.path), r.plant, r.overrides
+
+    try:
+        with stop.armed():
+            if todo and stop.signum is None and client is not None:
+                execute(client, todo, task, parts, outcomes, result, bar, stop)
+            elif todo and stop.signum is None:
+                with dask_client(workers, scheduler) as own:
+                    execute(own, todo, task, parts, outcomes, result, bar, stop)
+            result.interrupted = stop.signum
+    finally:
+        bar.close()
+        rows = [make_row(board, r, outcomes[r.key]) for r in runs if r.key in outcomes]
+        result.rows = rows
+        result.counts = {s: sum(1 for r in rows if r["status"] == s) for s in STATUSES}
+        write_results(out, results_table(rows, CONFIG_COLUMNS, id_columns=ID_COLUMNS))
+    if result.interrupted is None:
+        write_report(out, board, rows)
+    write_marker(out, "leaderboard")
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+# --------------------------------------------------------------------------
+# CLI.
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    """``formation-mj leaderboard``: see the module docstring."""
+    from formation_mj.tools.outputs import check_output_dir
+
+    board = load_leaderboard(library.resolve(args.board, library.sweeps_dir()))
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError("--workers", "", f"must be >= 1, got {args.workers}")
+    out = Path(args.out) if args.out else Path("runs") / f"leaderboard-{Path(args.board).stem}"
+    check_output_dir(out, args.overwrite, inputs=board.inputs, kind="leaderboard")
+    if args.scheduler is not None:
+        with dask_client(scheduler=args.scheduler):
+            pass
+    res = run_leaderboard(board, out, workers=args.workers, scheduler=args.scheduler,
+                          progress=sys.stderr.isatty(), overwrite=args.overwrite)
+    c = res.counts
+    where = (f"scheduler {args.scheduler}" if args.scheduler
+             else f"{args.workers or default_workers()} local worker(s)")
+    print(f"leaderboard {board.source}: {len(res.runs)} runs ({len(res.skipped)} already "
+          f"done, {len(res.executed)} run now on {where}, {res.wall_s:.1f} s): ok {c['ok']}, "
+          f"failed {c['failed']}, invalid {c['invalid']}, remaining {res.remaining}; "
+          f"wrote {out}/")
+    if res.interrupted is None:
+        print(markdown(board, res.rows).split("\n\n")[2])
+    if res.interrupted is not None:
+        print(f"formation-mj: leaderboard interrupted by "
+              f"{signal.Signals(res.interrupted).name}; {out}/results.parquet has the "
+              f"{sum(c.values())} finished runs; run the same command again to resume",
+              file=sys.stderr)
+        return 128 + res.interrupted
+    return 0 if c["ok"] == len(res.runs) else 1
+
+
+def add_parser(sub: Any) -> None:
+    """Add ``leaderboard`` to the CLI's subparsers."""
+    p = sub.add_parser(
+        "leaderboard", help="hold controllers and safety filters against each other",
+        description="Run every controller x safety filter x scenario x plant x seed of "
+        "BENCH.toml on dask.distributed; write results.parquet, leaderboard.md, tradeoff.png. "
+        "Re-running the same command resumes.")
+    p.add_argument("board", metavar="BENCH.toml", help="leaderboard file (or a shipped "
+                   "one by name, e.g. leaderboard)")
+    p.add_argument("--out", help="output folder (default runs/leaderboard-<file stem>)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int,
+                   help=f"local worker processes, 1 thread each (default: the cores, "
+                   f"{default_workers()})")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh: delete --out first, even if it is not a leaderboard "
+                   "folder")
+    p.set_defaults(func=cmd_leaderboard)
