@@ -43,7 +43,8 @@ makes the slack penalty mean the same for every pair.
 Actuators (``order``)
 ---------------------
 The wheels reach a command at a finite rate (MuJoCo velocity actuators with
-a torque limit: ≈ 84 rad/s² here), so a filter that only constrains the
+a torque limit: 84.9 rad/s² for the shipped robot,
+:func:`formation_mj.world.scene.wheel_accel_max`), so a filter that only constrains the
 *commanded* speed lets robots overshoot their barriers at high γ. Two
 answers, used together by default:
 
@@ -69,6 +70,9 @@ time-driven reference that the followers' references are built from, so it
 gets ``leader_weight`` (default 100): the followers take ≈ 99 % of a shared
 correction, the leader still moves if the followers alone cannot (it is not
 exempt, so an infeasible follower never pushes the leader into a robot).
+With equal weights the followers push the leader off its reference: on the
+library's ``paper-noise`` (MuJoCo, seeds 0-9, ``clip`` saturation) the goal
+was reached in 1 run of 10, against 10 of 10 with weight 100 (docs/safety.md).
 
 Slack, pairs, decomposition
 ---------------------------
@@ -91,13 +95,15 @@ exactly in numba by the Goldfarb–Idnani dual active-set method
 (:func:`gi_solve`), the hard QP first and the slack QP only when the hard
 one is infeasible. It starts from the nominal command (the unconstrained
 minimiser), so the few active rows are found in a few iterations; there is
-no warm start to carry. On this project's 2-core machine (proto/bench_cbf.py,
-a grid formation among cylinders) it costs ~20 µs per step at N = 3 and
-~60 µs at N = 30, 20-70x less than proxsuite, Clarabel or OSQP called from
-Python on the same QPs; a component above ``gi_max_vars`` variables (a
-densely coupled 10 x 10 grid) goes to ``large_solver`` (Clarabel, the
-fastest of the three external solvers at that size). OSQP (ADMM) needs
-eps ≤ 1e-10 to agree to 1e-6 with the others and is the slowest.
+no warm start to carry. Measured by ``formation-mj bench`` (``safety.solvers``,
+the filter's time per step that needed a QP, on this project's 2-core
+machine): 130 µs with it on the library's ``crossing-mirror`` against 480 µs
+(proxsuite, the fastest external one), 839 (proxsuite sparse), 1 542
+(Clarabel) and 1 783 µs (OSQP) called from Python on the same QPs; 150 µs
+against 984-2 158 µs on a 30-robot grid (docs/safety.md). A component above
+``gi_max_vars`` variables goes to ``large_solver`` (Clarabel, which gave the
+lowest filter time on the 100-robot grid). OSQP (ADMM) needs eps ≤ 1e-10 to
+agree to 1e-6 with the others.
 """
 
 from __future__ import annotations
@@ -202,6 +208,8 @@ class FilterInfo:
     max_slack : largest row violation of the returned command [m/s].
     min_h : smallest barrier value h over the rows in range [m²] (< 0: inside).
     status : ``"nominal"`` (no solve), else the solver's status string.
+    external : the QP went to an external solver (``solver`` not ``"gi"``, or a
+        component too large for it).
     iterations : solver iterations (0 without a solve).
     solve_us : wall time of the solver call [µs] (0 without a solve).
     components : independent QPs solved by ``"gi"``; largest : variables of
@@ -218,6 +226,7 @@ class FilterInfo:
     max_slack: float = 0.0
     min_h: float = np.inf
     status: str = "nominal"
+    external: bool = False
     iterations: int = 0
     solve_us: float = 0.0
     components: int = 0
@@ -823,6 +832,7 @@ class CbfFilter:
         info.iterations = info.components = info.largest = 0
         info.solve_us = 0.0
         info.status = "nominal"
+        info.external = False
         if mq:
             external = True
             if p.solver == "gi":
@@ -836,6 +846,7 @@ class CbfFilter:
                 external = status != 0  # too large (3) or iteration limit (2)
             if external:
                 self._solve_external(m, nq, mq, nom, out, info)
+            info.external = external
         worst, act, info.min_h = row_report(m, self.ri, self.rj, self.coef, self.rhs, self.hval,
                                             out, nom, p.active_tol, info.active_per_robot,
                                             info.delta, self.last)

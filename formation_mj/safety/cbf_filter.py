@@ -142,9 +142,9 @@ class Cbf:
         "the actual wheel speeds), within the wheel and acceleration limits")
     signals: ClassVar[tuple[Signal, ...]] = (
         Signal("cbf_delta", "rad/s", "|u - u_nom|: how much the CBF filter changed the "
-               "robot's wheel commands", group="safety filter"),
+               "robot's wheel commands", group="CBF filter: command change"),
         Signal("cbf_active", "count", "active barrier constraints touching the robot",
-               group="safety filter"),
+               group="CBF filter: active constraints"),
     )
     metrics: ClassVar[tuple[RobotMetric, ...]] = (
         RobotMetric("max_cbf_delta_rad_s", "cbf_delta", "max", "rad/s",
@@ -190,8 +190,7 @@ class Cbf:
             self._status[info.status] = self._status.get(info.status, 0) + 1
             self._max_iter = max(self._max_iter, info.iterations)
             self._largest = max(self._largest, info.largest)
-            if self._params.solver != "gi" or info.status not in ("solved", "infeasible"):
-                self._external += 1
+            self._external += int(info.external)
         if info.infeasible:
             self._infeasible += 1
         self._max_slack = max(self._max_slack, info.max_slack)

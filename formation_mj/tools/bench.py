@@ -33,7 +33,11 @@ Keys written by ``--json`` (see README "Performance"):
     (``paper_over_bare``, its spread over the repetitions), and the N = 3,
     10, 30, 100 cases with it (``scaling``: ratio and spread); every entry
     with ``filter_us_per_step``, the wall time of the filter's calls per
-    control step.
+    control step. ``solvers``: the same filter with each QP solver it
+    offers (``[safety.cbf] solver``) on the library's ``crossing-mirror``
+    (the ideal plant, where the QP runs on most steps) and on the N = 30
+    case: ``filter_us_per_qp_step``, the filter's wall time per step that
+    needed a QP.
 ``jit_warmup_s``
     The process's first (short) simulate, before any repetition: loading
     the numba-compiled kernels from their cache, or compiling them on a
@@ -299,6 +303,41 @@ def safety_filter(paper: Scenario, bare: float, ns: tuple[int, ...], duration: f
     return out
 
 
+def solver_comparison(reps: int, n_grid: int = 30, duration: float = 10.0
+                      ) -> list[dict[str, Any]]:
+    """The CBF filter's wall time per QP step with each of its solvers (installed ones)."""
+    import dataclasses
+    import importlib.util
+
+    from formation_mj.safety.cbf import SOLVERS
+    from formation_mj.scenario import library
+
+    mirror = load_scenario(library.resolve("crossing-mirror"), plant="kinematic")
+    grid = scaling_scenario(n_grid, duration, safety="cbf")
+    out = []
+    for case, base in (("crossing-mirror", mirror), (f"scaling N={n_grid}", grid)):
+        for solver in SOLVERS:
+            package = "proxsuite" if solver.startswith("proxsuite") else solver
+            if solver != "gi" and importlib.util.find_spec(package) is None:
+                out.append({"case": case, "solver": solver, "error": "not installed"})
+                continue
+            cfg = dataclasses.replace(base.safety.config, solver=solver)
+            sc = dataclasses.replace(base, safety=dataclasses.replace(base.safety, config=cfg))
+            from formation_mj.tools.pipeline import run
+
+            run(sc)  # imports and compilation outside the timing
+            per_qp = []
+            for _ in range(reps):
+                res = run(sc)
+                qp = max(1, res.metrics["safety"]["qp_steps"])
+                per_qp.append(res.record.safety_s / qp * 1e6)
+            out.append({"case": case, "solver": solver,
+                        "qp_steps": res.metrics["safety"]["qp_steps"],
+                        "filter_us_per_qp_step": statistics.median(per_qp),
+                        "spread": _spread(per_qp)})
+    return out
+
+
 def peak_rss_mb(n: int, duration: float) -> float:
     """Peak RSS [MB] of a child process running the N-robot case."""
     code = (
@@ -384,6 +423,8 @@ def run_bench(quick: bool) -> dict[str, Any]:
     result["scaling"] = scaling(ns, duration=4.0 if quick else 20.0, reps=1 if quick else 3)
     result["safety"] = safety_filter(paper, bare, ns, duration=4.0 if quick else 20.0,
                                      reps=2 if quick else 3)
+    if not quick:
+        result["safety"]["solvers"] = solver_comparison(reps=3)
     result["peak_rss_mb"] = peak_rss_mb(10 if quick else 100, 5.0 if quick else 60.0)
     result["peak_rss_case"] = {"n_robots": 10 if quick else 100,
                                "sim_time_s": 5.0 if quick else 60.0}
@@ -439,6 +480,9 @@ def print_table(r: dict[str, Any]) -> None:
                   f"{s['ratio']:.2f} ({s['ratio_spread'][0]:.2f}-{s['ratio_spread'][1]:.2f}),"
                   f" {s['filter_us_per_step']:.0f}",
                   "<= 3.5 at 100" if s["n_robots"] == 100 else "")
+    for v in f.get("solvers", []):
+        t.add_row(f"safety {f['filter']} {v['case']}: {v['solver']} us/QP step",
+                  v.get("error") or f"{v['filter_us_per_qp_step']:.0f}", "")
     for c in r["controllers"]:
         if "error" in c:
             t.add_row(f"controller {c['controller']}", "error", c["error"][:40])
