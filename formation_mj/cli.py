@@ -39,11 +39,12 @@ on both plants and writes ``compare.md`` and ``compare.png``
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from formation_mj.errors import UsageError
 from formation_mj.scenario import PLANTS, ScenarioError, load_scenario
@@ -145,6 +146,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         except OutputKept as exc:
             print(f"formation-mj: {exc}", file=sys.stderr)
             return EXIT_FAILED
+        except OSError as exc:  # e.g. the disk filled up while the outputs were written
+            what = f"{exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else "")
+            print(f"formation-mj: error: could not write the outputs ({what}); nothing was "
+                  f"written, {out_dir} is as it was", file=sys.stderr)
+            return EXIT_FAILED
         finally:
             progress.close()
     _summary(res.metrics, out_dir)
@@ -226,8 +232,16 @@ def cmd_controllers(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line and exit 2, like every other usage error."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"formation-mj: error: {self.prog}: {message} "
+                              f"(see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="formation-mj",
         description="Leader-follower formation control (Cosic et al. 2013) in MuJoCo.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -287,6 +301,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("formation-mj: interrupted; nothing written", file=sys.stderr)
         return 130
+    except OSError as exc:  # a file that could not be read or written mid-command
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"formation-mj: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as exc:  # a bug, not the user's input: one line unless asked
+        if os.environ.get("FORMATION_MJ_DEBUG"):
+            raise
+        print(f"formation-mj: internal error: {type(exc).__name__}: {exc} (this is a bug; "
+              f"FORMATION_MJ_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -116,25 +116,38 @@ def test_one_worker_or_two_same_results_and_resume(board_dir, client):
     assert len(again.executed) == 1 and len(again.skipped) == 15
 
 
-def test_a_failing_configuration_is_a_row_not_the_end(board_dir, capsys):
-    (board_dir / "bench.toml").write_text("""\
-controllers = ["cosic2013",
-               {name = "cosic2013", label = "blind", set = {"noise.position_std" = 1e308}}]
-scenarios = ["scen/corridor.toml"]
-plants = ["kinematic"]
-[set]
-duration = 2.0
-""")
-    out = board_dir / "out"
-    code = main(["leaderboard", str(board_dir / "bench.toml"), "--out", str(out),
-                 "--workers", "1"])
-    capsys.readouterr()
-    rows = {r["label"]: r for r in rows_of(out)}
-    assert code == 1
-    assert rows["cosic2013"]["status"] == "ok" and rows["cosic2013"]["success"] is not None
-    assert rows["blind"]["status"] == "failed" and not rows["blind"]["success"]
-    assert "non-finite" in rows["blind"]["error"]
-    assert "## Runs that did not complete" in (out / "leaderboard.md").read_text()
+def test_a_failing_configuration_is_a_row_not_the_end(board_dir, monkeypatch):
+    """A controller that raises part-way in one configuration: that configuration's
+    runs are failed rows with the error, the others complete (in-process workers,
+    so that the failure can be injected)."""
+    from distributed import Client
+
+    from formation_mj.control.cosic2013.combined import SATURATION_POLICIES
+    from formation_mj.control.cosic2013.controller import Cosic2013
+
+    real = Cosic2013.step
+
+    def step(self, obs, out):
+        if self._policy == SATURATION_POLICIES["scale"] and obs.k == 20:
+            raise RuntimeError("injected at step 20")
+        return real(self, obs, out)
+
+    monkeypatch.setattr(Cosic2013, "step", step)
+    (board_dir / "bench.toml").write_text(
+        'controllers = ["cosic2013", {name = "cosic2013", label = "broken", '
+        'set = {"control.cosic2013.saturation" = "scale"}}]\n'
+        'scenarios = ["scen/corridor.toml"]\nplants = ["kinematic"]\n[set]\nduration = 1.0\n')
+    board = load_leaderboard(board_dir / "bench.toml")
+    with Client(processes=False, n_workers=1, threads_per_worker=1,
+                dashboard_address=None) as client:
+        res = run_leaderboard(board, board_dir / "out", client=client)
+    rows = {r["label"]: r for r in rows_of(board_dir / "out")}
+    assert res.counts == {"ok": 1, "failed": 1, "invalid": 0}
+    assert rows["cosic2013"]["status"] == "ok"
+    assert rows["broken"]["status"] == "failed" and not rows["broken"]["success"]
+    assert "injected at step 20" in rows["broken"]["error"]
+    assert rows["broken"]["control_steps"] == 20  # the steps done are kept in the row
+    assert "## Runs that did not complete" in (board_dir / "out" / "leaderboard.md").read_text()
 
 
 @pytest.mark.parametrize(("text", "key", "problem"), [

@@ -12,6 +12,38 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
+#: Plausibility bounds. A value outside them is refused naming its key (exit 2):
+#: beyond them a run would overflow, allocate without bound or take unbounded time,
+#: and no mobile-robot scenario needs them.
+#: |x|, |y| of every position (starts, path, waypoints, obstacle centres) [m].
+WORLD_EXTENT_M = 10_000.0
+#: Lengths: radii, slot offsets p and q, switching distances [m].
+MAX_LENGTH_M = 1_000.0
+#: Simulated time [s] (one day).
+MAX_DURATION_S = 86_400.0
+#: Control steps times robots of one run (the record holds ~30 doubles per cell).
+MAX_RECORD_CELLS = 10_000_000
+#: Robots and obstacles in one scenario.
+MAX_ROBOTS = 1_000
+MAX_OBSTACLES = 10_000
+#: Physics timestep and control period ranges [s], and physics steps per control period.
+TIMESTEP_RANGE_S = (1e-5, 0.05)
+CONTROL_PERIOD_RANGE_S = (1e-4, 1.0)
+MAX_SUBSTEPS = 1_000
+#: Path speed [m/s], acceleration [m/s²], wheel speed limit [rad/s].
+MAX_SPEED_M_S = 100.0
+MAX_ACCEL_M_S2 = 1_000.0
+MAX_WHEEL_SPEED_RAD_S = 1_000.0
+#: Noise: position [m], heading [rad], wheel speed [rad/s] standard deviations;
+#: friction coefficient; payload [kg].
+MAX_POSITION_STD_M = 10.0
+MAX_HEADING_STD_RAD = 6.283185307179586
+MAX_WHEEL_SPEED_STD_RAD_S = 1_000.0
+MAX_FRICTION = 100.0
+MAX_PAYLOAD_KG = 10_000.0
+#: Scenario and robot names (the default output folder is ``runs/<name>``).
+MAX_NAME_LENGTH = 100
+
 #: The paper's wheel speed limits (Section 5): leader ω_max^L, followers ω_max^F [rad/s],
 #: the defaults of ``[leader] wheel_speed_max`` and ``[[followers]] wheel_speed_max``.
 LEADER_WHEEL_SPEED_MAX = 15.0

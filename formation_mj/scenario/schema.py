@@ -32,9 +32,27 @@ import numpy as np
 from formation_mj.scenario import library, registry
 from formation_mj.scenario.expect import Expectations, parse_expect
 from formation_mj.scenario.params import (
+    CONTROL_PERIOD_RANGE_S,
     FOLLOWER_WHEEL_SPEED_MAX,
     LEADER_WHEEL_SPEED_MAX,
+    MAX_ACCEL_M_S2,
+    MAX_DURATION_S,
+    MAX_FRICTION,
+    MAX_HEADING_STD_RAD,
+    MAX_LENGTH_M,
+    MAX_NAME_LENGTH,
+    MAX_OBSTACLES,
+    MAX_PAYLOAD_KG,
+    MAX_POSITION_STD_M,
+    MAX_RECORD_CELLS,
+    MAX_ROBOTS,
+    MAX_SPEED_M_S,
+    MAX_SUBSTEPS,
+    MAX_WHEEL_SPEED_RAD_S,
+    MAX_WHEEL_SPEED_STD_RAD_S,
     NO_FILTER,
+    TIMESTEP_RANGE_S,
+    WORLD_EXTENT_M,
     ControlConfig,
     NoiseConfig,
     PathConfig,
@@ -46,20 +64,22 @@ from formation_mj.scenario.params import (
 from formation_mj.scenario.validation import (
     Checker,
     Invalid,
+    at_least,
+    at_most,
     boolean,
     choice,
+    in_world,
     integer,
     name,
     nonneg,
     number,
-    pose,
+    points_in_world,
     positive,
+    short_name,
     string,
     table,
     type_name,
-    vec2,
     vector,
-    vector_list,
 )
 
 PLANTS: tuple[str, ...] = ("mujoco", "kinematic")
@@ -179,25 +199,49 @@ class Scenario:
 # raises Invalid(problem). They are combined into per-section schemas below.
 
 
-def _value_or_range(lower: float) -> Checker:
-    """A number >= lower, or [lo, hi] with lower <= lo <= hi (drawn uniformly)."""
+def _value_or_range(lower: float, upper: float) -> Checker:
+    """A number in [lower, upper], or [lo, hi] with lower <= lo <= hi <= upper
+    (drawn uniformly)."""
 
     def check(v: Any, key: str) -> float | tuple[float, float]:
         if isinstance(v, list):
             lo, hi = vector(2)(v, key)
-            if lo < lower or hi < lo:
-                raise Invalid(key, f"expected [lo, hi] with {lower} <= lo <= hi, got {v!r}")
+            if lo < lower or hi < lo or hi > upper:
+                raise Invalid(key, f"expected [lo, hi] with {lower:g} <= lo <= hi <= "
+                              f"{upper:g}, got {v!r}")
             return (lo, hi)
         x = number(v, key)
-        if x < lower:
-            raise Invalid(key, f"must be >= {lower}, got {v!r}")
+        if not lower <= x <= upper:
+            raise Invalid(key, f"must be in [{lower:g}, {upper:g}], got {v!r}")
         return x
 
     return check
 
 
+def _heading_pose(v: Any, key: str) -> tuple[float, ...]:
+    """x, y within the world's extent [m]; |φ| <= 1000 rad."""
+    out = in_world(WORLD_EXTENT_M, 3)(v, key)
+    if abs(out[2]) > 1000.0:
+        raise Invalid(f"{key}[2]", f"must be within +-1000 rad, got {out[2]!r}")
+    return out
+
+
+def _offset(v: Any, key: str) -> float:
+    x = number(v, key)
+    if abs(x) > MAX_LENGTH_M:
+        raise Invalid(key, f"must be within +-{MAX_LENGTH_M:g} m, got {v!r}")
+    return x
+
+
+_length = at_most(positive, MAX_LENGTH_M, " m")
+_length0 = at_most(nonneg, MAX_LENGTH_M, " m")
+_wheel_limit = at_most(positive, MAX_WHEEL_SPEED_RAD_S, " rad/s")
+_point = in_world(WORLD_EXTENT_M, 2)
+_robot_name = short_name(MAX_NAME_LENGTH)
+
 _TOP = {
-    "name": name, "duration": positive, "description": string, "seed": integer,
+    "name": _robot_name, "duration": at_most(positive, MAX_DURATION_S, " s"),
+    "description": string, "seed": integer,
     "plant": choice(PLANTS), "path": lambda v, k: v, "leader": lambda v, k: v,
     "followers": lambda v, k: v, "obstacles": lambda v, k: v, "control": lambda v, k: v,
     "physics": lambda v, k: v, "switching": lambda v, k: v, "expect": lambda v, k: v,
@@ -205,21 +249,25 @@ _TOP = {
     "noise": lambda v, k: v,
 }
 _PATH = {
-    "start": vec2, "goal": vec2, "waypoints": vector_list, "speed": positive,
-    "accel": positive, "clearance": nonneg, "corner_radius": positive,
-    "goal_tolerance": positive,
+    "start": _point, "goal": _point, "waypoints": points_in_world(WORLD_EXTENT_M),
+    "speed": at_most(positive, MAX_SPEED_M_S, " m/s"),
+    "accel": at_most(positive, MAX_ACCEL_M_S2, " m/s²"), "clearance": _length0,
+    "corner_radius": _length, "goal_tolerance": _length,
 }
-_LEADER = {"start": pose, "wheel_speed_max": positive}
-_FOLLOWER = {"name": name, "start": pose, "p": nonneg, "q": number, "wheel_speed_max": positive}
-_OBSTACLE = {"center": vec2, "radius": positive}
-_PHYSICS = {"timestep": positive}
+_LEADER = {"start": _heading_pose, "wheel_speed_max": _wheel_limit}
+_FOLLOWER = {"name": _robot_name, "start": _heading_pose, "p": _length0, "q": _offset,
+             "wheel_speed_max": _wheel_limit}
+_OBSTACLE = {"center": _point, "radius": _length}
+_PHYSICS = {"timestep": at_least(at_most(positive, TIMESTEP_RANGE_S[1], " s"),
+                                 TIMESTEP_RANGE_S[0], " s")}
 _SWITCHING = {
-    "enabled": boolean, "convoy_spacing": positive, "ramp_distance": positive,
-    "margin": nonneg, "lookahead": nonneg, "hold_distance": nonneg,
+    "enabled": boolean, "convoy_spacing": _length, "ramp_distance": _length,
+    "margin": _length0, "lookahead": _length0, "hold_distance": _length0,
 }
 
 
-_NOISE_ROBOT = {"friction": positive, "payload_mass": nonneg}
+_NOISE_ROBOT = {"friction": at_most(positive, MAX_FRICTION),
+                "payload_mass": at_most(nonneg, MAX_PAYLOAD_KG, " kg")}
 
 
 def _noise(raw: Any, robot_names: Sequence[str]) -> NoiseConfig:
@@ -227,8 +275,11 @@ def _noise(raw: Any, robot_names: Sequence[str]) -> NoiseConfig:
     if not isinstance(raw, dict):
         raise Invalid("noise", f"expected a table, got {type_name(raw)}")
     schema: dict[str, Checker] = {
-        "position_std": nonneg, "heading_std": nonneg, "wheel_speed_std": nonneg,
-        "friction": _value_or_range(1e-9), "payload_mass": _value_or_range(0.0),
+        "position_std": at_most(nonneg, MAX_POSITION_STD_M, " m"),
+        "heading_std": at_most(nonneg, MAX_HEADING_STD_RAD, " rad"),
+        "wheel_speed_std": at_most(nonneg, MAX_WHEEL_SPEED_STD_RAD_S, " rad/s"),
+        "friction": _value_or_range(1e-9, MAX_FRICTION),
+        "payload_mass": _value_or_range(0.0, MAX_PAYLOAD_KG),
     }
     robots: list[tuple[str, RobotVariation]] = []
     flat = {}
@@ -259,8 +310,9 @@ def _control(raw: Any) -> tuple[ControlConfig, dict[str, float]]:
         raise Invalid("control", f"expected a table, got {type_name(raw)}")
     raw = dict(raw)
     chosen = name(raw.pop("controller", registry.DEFAULT), "control.controller")
-    period = positive(raw.pop("control_period", ControlConfig.control_period),
-                      "control.control_period")
+    period = at_least(at_most(positive, CONTROL_PERIOD_RANGE_S[1], " s"),
+                      CONTROL_PERIOD_RANGE_S[0], " s")(
+        raw.pop("control_period", ControlConfig.control_period), "control.control_period")
     default_cls = registry.load(registry.DEFAULT, "control.controller")
     aliases = tuple(getattr(default_cls, "control_aliases", ()))
     legacy = {k: raw.pop(k) for k in aliases if k in raw}
@@ -351,12 +403,20 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
     leader = table(top["leader"], "leader", _LEADER, required=("start",))
 
     followers: list[FollowerSpec] = []
-    for i, fr in enumerate(_array_of_tables(top.get("followers", []), "followers")):
+    follower_tables = _array_of_tables(top.get("followers", []), "followers")
+    if len(follower_tables) + 1 > MAX_ROBOTS:
+        raise Invalid("followers", f"at most {MAX_ROBOTS - 1} followers, got "
+                      f"{len(follower_tables)}")
+    obstacle_tables = _array_of_tables(top.get("obstacles", []), "obstacles")
+    if len(obstacle_tables) > MAX_OBSTACLES:
+        raise Invalid("obstacles", f"at most {MAX_OBSTACLES} obstacles, got "
+                      f"{len(obstacle_tables)}")
+    for i, fr in enumerate(follower_tables):
         f = table(fr, f"followers[{i + 1}]", _FOLLOWER, required=("start", "p", "q"))
         followers.append(FollowerSpec(f.get("name", f"follower{i + 1}"), f["start"],
                                       f["p"], f["q"], f.get("wheel_speed_max")))
     obstacles: list[ObstacleSpec] = []
-    for i, orr in enumerate(_array_of_tables(top.get("obstacles", []), "obstacles")):
+    for i, orr in enumerate(obstacle_tables):
         o = table(orr, f"obstacles[{i + 1}]", _OBSTACLE, required=("center", "radius"))
         obstacles.append(ObstacleSpec(f"obstacle{i + 1}", o["center"], o["radius"]))
 
@@ -391,10 +451,19 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
         raise Invalid("control.control_period",
                    f"must be a whole multiple of physics.timestep = {physics.timestep} s, "
                    f"got {control.control_period} s ({ratio:.6g} timesteps)")
+    if round(ratio) > MAX_SUBSTEPS:
+        raise Invalid("physics.timestep", f"{round(ratio)} physics steps per control period "
+                      f"(control.control_period / physics.timestep); at most {MAX_SUBSTEPS}")
     duration = top["duration"]
     if duration < control.control_period:
         raise Invalid("duration", f"must be at least one control period "
                    f"({control.control_period} s), got {duration}")
+    cells = round(duration / control.control_period) * (len(followers) + 1)
+    if cells > MAX_RECORD_CELLS:
+        raise Invalid("duration", f"the run would record {cells:.3g} robot-steps "
+                      f"({duration:g} s / {control.control_period:g} s x "
+                      f"{len(followers) + 1} robots; at most {MAX_RECORD_CELLS:.0e}): shorten "
+                      f"the duration or lengthen control.control_period")
     switching = SwitchingConfig(**table(top.get("switching", {}), "switching", _SWITCHING))
 
     path = PathConfig(**path_raw)

@@ -118,6 +118,69 @@ vec2 = vector(2)
 pose = vector(3)
 
 
+def at_most(check: Checker, high: float, unit: str = "") -> Checker:
+    """``check``, then the value may not exceed ``high`` (a plausibility bound)."""
+
+    def bounded(v: Any, key: str) -> Any:
+        x = check(v, key)
+        if x > high:
+            raise Invalid(key, f"must be <= {high:g}{unit}, got {v!r}")
+        return x
+
+    return bounded
+
+
+def at_least(check: Checker, low: float, unit: str = "") -> Checker:
+    """``check``, then the value may not be below ``low`` (a plausibility bound)."""
+
+    def bounded(v: Any, key: str) -> Any:
+        x = check(v, key)
+        if x < low:
+            raise Invalid(key, f"must be >= {low:g}{unit}, got {v!r}")
+        return x
+
+    return bounded
+
+
+def in_world(extent: float, n: int) -> Checker:
+    """A point (the first two of ``n`` numbers) with |x|, |y| <= ``extent`` [m]."""
+    vec = vector(n)
+
+    def check(v: Any, key: str) -> tuple[float, ...]:
+        out = vec(v, key)
+        for i in range(2):
+            if abs(out[i]) > extent:
+                raise Invalid(f"{key}[{i}]", f"must be within +-{extent:g} m (the world's "
+                              f"extent), got {out[i]!r}")
+        return out
+
+    return check
+
+
+def points_in_world(extent: float) -> Checker:
+    """An array of [x, y] points, each within ``extent`` [m]."""
+    one = in_world(extent, 2)
+
+    def check(v: Any, key: str) -> tuple[tuple[float, float], ...]:
+        if not isinstance(v, list):
+            raise Invalid(key, f"expected an array of [x, y] points, got {type_name(v)}")
+        return tuple(one(p, f"{key}[{i}]") for i, p in enumerate(v))
+
+    return check
+
+
+def short_name(limit: int) -> Checker:
+    """:func:`name`, at most ``limit`` characters."""
+
+    def check(v: Any, key: str) -> str:
+        s = name(v, key)
+        if len(s) > limit:
+            raise Invalid(key, f"must be at most {limit} characters, got {len(s)}")
+        return s
+
+    return check
+
+
 def table(raw: Any, key: str, schema: Mapping[str, Checker],
            required: Sequence[str] = ()) -> dict[str, Any]:
     """Check one TOML table against ``schema``; unknown keys are errors."""

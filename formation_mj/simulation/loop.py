@@ -105,21 +105,29 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     steps = sc.n_steps
     name = sc.control.controller
     setup = setup_of(prep)
-    controller = prep.controller()
-    controller.reset(setup)
     signals, modes, _ = prep.declared()
     rec = Record.allocate(steps, n, tuple(s.name for s in signals), modes)
+    fname = sc.safety.filter
+    controller: Any = None
+    safety: Any = None
+    try:  # a controller or filter that cannot start fails the run, with nothing recorded
+        controller = prep.controller()
+        controller.reset(setup)
+    except Exception as exc:
+        rec.failure = f"controller {name!r} raised {type(exc).__name__} at reset: {exc}"
+    if rec.failure is None and prep.safety is not None:
+        try:
+            safety = prep.safety()
+            safety.reset(replace(setup, config=sc.safety.config))
+        except Exception as exc:
+            rec.failure = (f"safety filter {fname!r} raised {type(exc).__name__} at reset: "
+                           f"{exc}")
     # One signal table: the controller's rows, then the filter's (both fill them in place).
     out = StepOutput.allocate(n, len(signals))
     all_signals = out.signals
     nc = prep.n_controller_signals
     out.signals, filter_signals = all_signals[:nc], all_signals[nc:]
-    safety = None
-    if prep.safety is not None:
-        safety = prep.safety()
-        safety.reset(replace(setup, config=sc.safety.config))
-        nominal = np.empty((n, 2))
-    fname = sc.safety.filter
+    nominal = np.empty((n, 2))
     pose = plant.poses()
     obs = Observation(0, 0.0, pose, plant.wheel_speeds())
     noise = SensorActuatorNoise.from_scenario(sc, streams(sc.seed)[1])
@@ -132,7 +140,7 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     samples: list[ContactSamples] = []
     wall0 = time.perf_counter()
     try:
-        for k in range(steps):
+        for k in range(steps if rec.failure is None else 0):
             pose = plant.poses()
             wheels = plant.wheel_speeds()
             obs.k, obs.t, obs.wheels = k, k * h, wheels

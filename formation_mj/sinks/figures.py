@@ -125,6 +125,11 @@ def figure_data_from_dir(folder: Path) -> FigureData:
     else:
         robot = np.asarray(col.to_numpy(zero_copy_only=False)).astype(str)
         names = tuple(dict.fromkeys(robot.tolist()))
+    if table.num_rows == 0:
+        # A run that failed at t = 0 has no rows, and parquet keeps no dictionary
+        # without them: the robots are metrics.json's (leader first).
+        names = ("leader", *sorted((r for r in metrics["robots"] if r != "leader"),
+                                   key=lambda r: (len(r), r)))
     masks = [robot == name for name in names]
     if not names or set(names) != set(metrics["robots"]) or any(
             m.sum() != masks[0].sum() for m in masks):

@@ -125,6 +125,15 @@ def _writable_parent(target: Path, option: str) -> None:
         raise UsageError(f"{target}: {option}: {parent} is not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"{target}: {option}: cannot write in {parent} (permission denied)")
+    # Permissions do not tell everything (a read-only or pseudo file system, an
+    # immutable folder, root's access): create and remove a file there.
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".formation-mj-probe.", dir=parent)
+    except OSError as exc:
+        raise UsageError(f"{target}: {option}: cannot write in {parent} "
+                         f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def check_output_dir(target: Path, overwrite: bool = False, option: str = "--out",

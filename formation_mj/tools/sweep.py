@@ -397,7 +397,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     if scheduler is not None:
         try:
             client = Client(scheduler, timeout="15s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a bad address
             raise ScenarioError("--scheduler", "", f"cannot connect to {scheduler}: "
                                 f"{exc}") from None
         try:
