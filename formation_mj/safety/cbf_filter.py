@@ -33,6 +33,7 @@ from formation_mj.control.interface import ControlSetup, Observation, RobotMetri
 from formation_mj.safety.cbf import _PAIR_MODES, SOLVERS, CbfFilter, CbfParams
 from formation_mj.scenario.validation import (
     Invalid,
+    at_most,
     choice,
     nonneg,
     positive,
@@ -44,16 +45,6 @@ from formation_mj.scenario.validation import (
 #: discretised barrier or the solver is meaningless, not merely aggressive).
 _MAX_GAIN = 1e4  # [1/s]
 _MAX_DISTANCE = 100.0  # [m]
-
-
-def _bounded(high: float, check):
-    def bounded(v: Any, key: str) -> float:
-        x = check(v, key)
-        if x > high:
-            raise Invalid(key, f"must be <= {high:g}, got {v!r}")
-        return x
-
-    return bounded
 
 
 def _order(v: Any, key: str) -> int:
@@ -69,7 +60,7 @@ def _accel(v: Any, key: str) -> float | str | None:
         return None
     if isinstance(v, str):
         raise Invalid(key, f"expected a number [rad/s²], \"model\" or \"none\", got {v!r}")
-    return _bounded(1e6, positive)(v, key)
+    return at_most(positive, 1e6)(v, key)
 
 
 def _vars(v: Any, key: str) -> int:
@@ -100,17 +91,17 @@ def _solver(options: tuple[str, ...]):
 
 
 _SCHEMA = {
-    "safety_distance": _bounded(_MAX_DISTANCE, nonneg),
-    "gamma": _bounded(_MAX_GAIN, positive),
-    "gamma2": _bounded(_MAX_GAIN, positive),
+    "safety_distance": at_most(nonneg, _MAX_DISTANCE),
+    "gamma": at_most(positive, _MAX_GAIN),
+    "gamma2": at_most(positive, _MAX_GAIN),
     "order": _order,
-    "projection_distance": _bounded(_MAX_DISTANCE, positive),
+    "projection_distance": at_most(positive, _MAX_DISTANCE),
     "pairs": choice(_PAIR_MODES),
-    "range_m": _bounded(_MAX_DISTANCE, positive),
+    "range_m": at_most(positive, _MAX_DISTANCE),
     "wheel_accel_max": _accel,
-    "leader_weight": _bounded(1e6, positive),
-    "slack_penalty": _bounded(1e12, positive),
-    "slack_quadratic": _bounded(1e12, positive),
+    "leader_weight": at_most(positive, 1e6),
+    "slack_penalty": at_most(positive, 1e12),
+    "slack_quadratic": at_most(positive, 1e12),
     "solver": _solver(SOLVERS),
     "large_solver": _solver(SOLVERS[1:]),
     "gi_max_vars": _vars,
