@@ -284,6 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
     from formation_mj.tools.leaderboard import add_parser as add_leaderboard_parser
 
     add_leaderboard_parser(sub)
+    from formation_mj.tools.paper_report import add_parser as add_paper_report_parser
+
+    add_paper_report_parser(sub)
     from formation_mj.tools.bench import add_parser as add_bench_parser
 
     add_bench_parser(sub)

@@ -6,7 +6,10 @@ with ``cosic2013`` and with ``orca``, and for ``paper-noise`` (5 mm of pose
 noise) over seeds 0–4; the goal is still reached. The one exception to the
 goal, measured and documented: ORCA misses it on ``paper-noise`` with or
 without the filter (its followers' slots wander under the noisy leader path
-once the leader stops), so that is asserted as it is.
+once the leader stops), and ``cosic2013`` with the paper's own bang-bang gains
+(``paper-faithful``) misses it on the MuJoCo plant with or without the
+filter (its wheels sit on their limits; without the filter a follower sticks
+to an obstacle), so these are asserted as they are.
 
 Run through ``formation-mj leaderboard``'s machinery on two workers.
 """
@@ -71,13 +74,19 @@ def test_no_contact_event_anywhere(rows):
 
 
 def test_the_goal_is_reached(rows):
-    missed = sorted({(r["controller"], r["scenario"]) for r in rows if not r["reached_goal"]})
-    assert missed == [("orca", "paper-noise")]
-    assert all(r["success"] for r in rows if r["controller"] == "cosic2013")
+    missed = sorted({(r["controller"], r["scenario"], r["plant"]) for r in rows
+                     if not r["reached_goal"]})
+    assert missed == [("cosic2013", "paper-faithful", "mujoco"),
+                      ("orca", "paper-noise", "kinematic"), ("orca", "paper-noise", "mujoco")]
+    assert all(r["success"] for r in rows if r["controller"] == "cosic2013"
+               and (r["scenario"], r["plant"]) != ("paper-faithful", "mujoco"))
 
 
 def test_the_filter_rarely_needs_its_slack(rows):
-    """Measured: 0 infeasible steps everywhere but paper-noise (0-3 per run)."""
-    assert max(r["safety_infeasible_steps"] for r in rows) <= 10
+    """Measured: 0 infeasible steps everywhere but paper-noise (0-3 per run) and the
+    paper's bang-bang gains on the ideal plant (paper-faithful: 36)."""
+    assert max(r["safety_infeasible_steps"] for r in rows) <= 50
+    assert all(r["safety_infeasible_steps"] <= 10 for r in rows
+               if r["scenario"] != "paper-faithful")
     assert all(r["safety_infeasible_steps"] == 0 for r in rows
-               if r["scenario"] != "paper-noise")
+               if r["scenario"] not in ("paper-noise", "paper-faithful"))

@@ -359,7 +359,7 @@ def preferred_velocities(k: int, h: float, meas: np.ndarray, wheels: np.ndarray,
                 path.min_step)
     s_now = path.s[path.count[0] - 1]
     switched = switch_update(meas[0, 0], meas[0, 1], meas[0, 2], s_now, lead_sigma[k],
-                             -np.inf, sw, p_now, q_now)
+                             -np.inf, sw, path, p_now, q_now)
     lam = blend(sw)
     ref[0, 0], ref[0, 1], ref[0, 2] = lead_xy[k, 0], lead_xy[k, 1], lead_phi[k]
     ffx, ffy = lead_vel[k, 0], lead_vel[k, 1]
@@ -473,7 +473,7 @@ class Orca:
             setup.p, setup.q, g.footprint_radius[1:], g.obstacle_centers, g.obstacle_radii,
             sw.convoy_spacing, sw.ramp_distance, sw.margin, sw.lookahead, sw.hold_distance,
             plan.path.s, plan.path.xy, plan.path.heading,
-            enabled=sw.enabled and cfg.switching)
+            enabled=sw.enabled and cfg.switching, trigger=sw.trigger)
         self._switch.check_start(start[0, :2], float(start[0, 2]))
         # Kernel arguments as plain tuples of the live arrays (fast to pass from Python).
         self._switch_plain = plain(self._switch.tables)

@@ -5,7 +5,13 @@ robots collide with obstacle". The virtual robot of follower i is its
 formation slot (p_i, q_i) of eq. (2); it *collides* when its footprint comes
 within ``margin`` of an obstacle.
 
-**Choices** (documented in docs/paper-choices.md):
+``trigger = "paper"`` applies the rule literally: each step, the current
+eq. (2) pose of every follower's formation slot on the realised leader path
+is checked (a disc of the footprint plus ``margin``); the convoy forms on the
+step one of them first overlaps an obstacle, and the formation returns once
+every slot has been clear for ``hold_distance`` of leader travel.
+
+**Choices** of the default ``trigger = "lookahead"`` (docs/paper-choices.md):
 
 - *When.* A slot is checked where the follower is going to be: along the
   realised leader path between the follower's slot and the leader (the
@@ -33,6 +39,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from formation_mj.control.references import LeaderPath, PathState, slot_pose_state
 from formation_mj.world.geometry import GridTables, ObstacleIndex, nearest_by_gap, plain
 
 
@@ -78,6 +85,7 @@ class SwitchTables(NamedTuple):
         arc length at which a formation slot is blocked [m].
     ramp, lookahead, hold : see :class:`formation_mj.scenario.params.SwitchingConfig` [m].
     enabled : switch at all.
+    trigger : 0 ``"lookahead"``, 1 ``"paper"`` (module docstring).
     last_blocked : (nf,) leader arc length at each slot's last collision [m] (updated).
     state : (3,) [λ, target mode (0 formation, 1 convoy), previous arc length [m]]
         (updated).
@@ -96,23 +104,28 @@ class SwitchTables(NamedTuple):
     lookahead: float
     hold: float
     enabled: bool
+    trigger: int
     last_blocked: np.ndarray
     state: np.ndarray
+
+
+#: The ``[switching] trigger`` names, in the order of :attr:`SwitchTables.trigger`.
+TRIGGERS: tuple[str, ...] = ("lookahead", "paper")
 
 
 @njit(cache=True)
 def switch_tables(t: tuple) -> SwitchTables:
     """:class:`SwitchTables` from its plain tuple (:func:`~formation_mj.world.geometry.plain`)."""
     return SwitchTables(t[0], t[1], t[2], t[3], t[4], t[5], GridTables(*t[6]), t[7], t[8],
-                        t[9], t[10], t[11], t[12], t[13], t[14])
+                        t[9], t[10], t[11], t[12], t[13], t[14], t[15])
 
 
 @njit(cache=True)
 def _switch_update_plain(leader_x: float, leader_y: float, leader_phi: float, s: float,
-                         sigma_ref: float, leader_clearance: float, sw: tuple,
+                         sigma_ref: float, leader_clearance: float, sw: tuple, path: tuple,
                          p_out: np.ndarray, q_out: np.ndarray) -> bool:
     return switch_update(leader_x, leader_y, leader_phi, s, sigma_ref, leader_clearance,
-                         switch_tables(sw), p_out, q_out)
+                         switch_tables(sw), PathState(*path), p_out, q_out)
 
 
 #: The slots of :attr:`SwitchTables.state`.
@@ -128,13 +141,15 @@ def blend(sw: SwitchTables) -> float:
 @njit(cache=True)
 def switch_update(leader_x: float, leader_y: float, leader_phi: float, s: float,
                   sigma_ref: float, leader_clearance: float, sw: SwitchTables,
-                  p_out: np.ndarray, q_out: np.ndarray) -> bool:
+                  path: PathState, p_out: np.ndarray, q_out: np.ndarray) -> bool:
     """One step of :meth:`FormationSwitch.update`; True if the target mode switched.
 
     The leader's pose (x, y [m], φ [rad]) and driven arc length s [m], the
-    virtual leader's planned arc length ``sigma_ref`` [m]; ``sw.last_blocked``
-    and ``sw.state`` are updated in place; the slots (p, q) [m] are written to
-    ``p_out``, ``q_out``. ``leader_clearance`` = -inf always checks the slots.
+    virtual leader's planned arc length ``sigma_ref`` [m], the realised path
+    (the ``"paper"`` trigger places the virtual followers on it by eq. (2));
+    ``sw.last_blocked`` and ``sw.state`` are updated in place; the slots
+    (p, q) [m] are written to ``p_out``, ``q_out``. ``leader_clearance`` =
+    -inf always checks the slots.
     """
     p_form, q_form, p_convoy, clear = sw.p_form, sw.q_form, sw.p_convoy, sw.clear
     reach, tables, plan_s, plan_next = sw.reach, sw.obstacles, sw.plan_s, sw.plan_next
@@ -142,28 +157,41 @@ def switch_update(leader_x: float, leader_y: float, leader_phi: float, s: float,
     switched = False
     nf = p_form.size
     if sw.enabled:
-        if leader_clearance <= sw.slot_reach:
-            n_x, n_y = np.sin(leader_phi), -np.cos(leader_phi)
+        paper = sw.trigger == 1
+        if paper:  # §5 as printed: the virtual followers' eq. (2) poses now
+            go = False
             for i in range(nf):
-                gap, _ = nearest_by_gap(tables, leader_x + q_form[i] * n_x,
-                                        leader_y + q_form[i] * n_y)
+                x, y, _ = slot_pose_state(path, s, p_form[i], q_form[i])
+                gap, _ = nearest_by_gap(tables, x, y)
                 if gap < clear[i]:
                     last_blocked[i] = s
-        m = plan_s.size
-        ahead = False
-        if m > 0:
-            j = min(np.searchsorted(plan_s, sigma_ref, side="left"), m - 1)
-            ahead = plan_next[j] <= sigma_ref + sw.lookahead
-        behind = False
-        for i in range(nf):
-            if last_blocked[i] >= s - p_form[i]:
-                behind = True
-        if state[_MODE] == 0.0 and (ahead or behind):
+                    go = True
+            may_return = not go
+        else:  # where the followers are going to be (module docstring)
+            if leader_clearance <= sw.slot_reach:
+                n_x, n_y = np.sin(leader_phi), -np.cos(leader_phi)
+                for i in range(nf):
+                    gap, _ = nearest_by_gap(tables, leader_x + q_form[i] * n_x,
+                                            leader_y + q_form[i] * n_y)
+                    if gap < clear[i]:
+                        last_blocked[i] = s
+            m = plan_s.size
+            ahead = False
+            if m > 0:
+                j = min(np.searchsorted(plan_s, sigma_ref, side="left"), m - 1)
+                ahead = plan_next[j] <= sigma_ref + sw.lookahead
+            go = ahead
+            for i in range(nf):
+                if last_blocked[i] >= s - p_form[i]:
+                    go = True
+            may_return = not ahead
+        if state[_MODE] == 0.0 and go:
             state[_MODE], switched = 1.0, True
-        elif state[_MODE] == 1.0 and not ahead:
+        elif state[_MODE] == 1.0 and may_return:
             clear_all = True
             for i in range(nf):
-                if not last_blocked[i] < s - reach[i] - sw.hold:
+                passed = s - sw.hold if paper else s - reach[i] - sw.hold
+                if not last_blocked[i] < passed:
                     clear_all = False
             if clear_all:
                 state[_MODE], switched = 0.0, True
@@ -192,13 +220,18 @@ class FormationSwitch:
     plan_s, plan_xy, plan_heading : the planned leader path sampled in arc
         length (k,), (k, 2), (k,) [m, m, rad].
     enabled : if False the formation is kept whatever happens.
+    trigger : ``"lookahead"`` or ``"paper"`` (module docstring).
     """
 
     def __init__(self, p: np.ndarray, q: np.ndarray, footprint: np.ndarray,
                  centres: np.ndarray, radii: np.ndarray, convoy_spacing: float,
                  ramp_distance: float, margin: float, lookahead: float,
                  hold_distance: float, plan_s: np.ndarray, plan_xy: np.ndarray,
-                 plan_heading: np.ndarray, enabled: bool = True) -> None:
+                 plan_heading: np.ndarray, enabled: bool = True,
+                 trigger: str = "lookahead") -> None:
+        if trigger not in TRIGGERS:
+            raise ValueError(f"unknown trigger {trigger!r} (expected one of {TRIGGERS})")
+        self.trigger = TRIGGERS.index(trigger)
         self.p_form = np.asarray(p, dtype=float)
         self.q_form = np.asarray(q, dtype=float)
         nf = len(self.p_form)
@@ -245,7 +278,8 @@ class FormationSwitch:
         np.maximum(self.last_blocked, last, out=self.last_blocked)
 
     def update(self, leader_xy: np.ndarray, leader_phi: float, s: float,
-               sigma_ref: float, leader_clearance: float | None = None) -> SwitchState:
+               sigma_ref: float, leader_clearance: float | None = None,
+               path: PathState | None = None) -> SwitchState:
         """Advance one control step.
 
         Parameters
@@ -257,12 +291,17 @@ class FormationSwitch:
             nearest obstacle surface [m], if the caller has it: when it
             exceeds every slot's offset plus its clearance no slot can be
             blocked, and the per-slot check is skipped (same result).
+        path : the realised leader path (:attr:`LeaderPath.state`), which the
+            ``"paper"`` trigger needs; None: a path of the leader's pose alone.
         """
+        if path is None:
+            path = LeaderPath(np.array([leader_xy[0], leader_xy[1], leader_phi]),
+                              capacity=2).state
         p, q = np.empty_like(self.p_form), np.empty_like(self.q_form)
         switched = _switch_update_plain(
             float(leader_xy[0]), float(leader_xy[1]), float(leader_phi), float(s),
             float(sigma_ref), -np.inf if leader_clearance is None else float(leader_clearance),
-            plain(self.tables), p, q)
+            plain(self.tables), plain(path), p, q)
         return SwitchState(p, q, self.lam, self.mode, switched)
 
     @property
@@ -270,7 +309,7 @@ class FormationSwitch:
         """The live arrays and settings :func:`switch_update` works on."""
         return SwitchTables(self.p_form, self.q_form, self.p_convoy, self.clear, self.reach,
                             self.slot_reach, self.index.tables, self.plan_s, self.plan_next,
-                            self.ramp, self.lookahead, self.hold, self.enabled,
+                            self.ramp, self.lookahead, self.hold, self.enabled, self.trigger,
                             self.last_blocked, self.state)
 
     @property

@@ -14,6 +14,9 @@ Definitions (all per robot unless said otherwise):
 - ``saturation_fraction``: fraction of control steps on which a wheel
   command exceeded the wheel limit before clipping.
 - ``path_length_m``: driven distance.
+- ``wheel_cmd_min_rad_s``, ``wheel_cmd_p1_rad_s``, ``wheel_cmd_p99_rad_s``,
+  ``wheel_cmd_max_rad_s``: the range of the wheel commands sent (both
+  wheels, every step; the paper's Fig. 6 shows them).
 - ``min_robot_gap_m`` (run, and per robot): smallest footprint gap between
   any two robots (per robot: between it and any other), at control steps.
 - ``closest_obstacle`` / ``closest_robot``: where that smallest gap happened,
@@ -90,6 +93,18 @@ def config_json(config: Any) -> Any:
 #: The keys of ``metrics.json`` that are wall-clock timings: they differ between
 #: reruns of the same scenario and seed, and are left out when runs are compared.
 TIMING_KEYS: tuple[str, ...] = ("wall_time_s", "controller_us_per_step", "safety_us_per_step")
+
+
+def _command_range(left: np.ndarray, right: np.ndarray) -> dict[str, float | None]:
+    """The robot's wheel commands over the run, both wheels: min, 1st and 99th
+    percentile, max [rad/s] (None before the first step)."""
+    both = np.concatenate([left, right])
+    keys = ("wheel_cmd_min_rad_s", "wheel_cmd_p1_rad_s", "wheel_cmd_p99_rad_s",
+            "wheel_cmd_max_rad_s")
+    if not both.size:
+        return dict.fromkeys(keys)
+    values = (both.min(), *np.percentile(both, [1.0, 99.0]), both.max())
+    return {k: _f(v) for k, v in zip(keys, values, strict=True)}
 
 
 def _us(seconds: float, steps: int) -> float | None:
@@ -314,6 +329,7 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
             "min_obstacle_clearance_m": _f(s["d_to"][:, i].min()) if r.steps else None,
             "saturation_fraction": _f(r.saturated[:, i].mean()) if r.steps else None,
             "path_length_m": _f(np.hypot(dx, dy).sum()),
+            **_command_range(s["cmd_left"][:, i], s["cmd_right"][:, i]),
             "min_robot_gap_m": _f(robot_gap[i]),
             "closest_obstacle": closest_obst[i],
             "closest_robot": closest_robot[i],

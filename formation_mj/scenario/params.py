@@ -41,6 +41,8 @@ MAX_HEADING_STD_RAD = 6.283185307179586
 MAX_WHEEL_SPEED_STD_RAD_S = 1_000.0
 MAX_FRICTION = 100.0
 MAX_PAYLOAD_KG = 10_000.0
+#: The formation-to-convoy triggers of ``[switching] trigger``.
+SWITCH_TRIGGERS = ("lookahead", "paper")
 #: Scenario and robot names (the default output folder is ``runs/<name>``).
 MAX_NAME_LENGTH = 100
 
@@ -151,6 +153,11 @@ class SwitchingConfig:
         the formation slots are checked [m].
     hold_distance : leader arc length every formation slot must have been
         clear before the formation returns (hysteresis) [m].
+    trigger : ``"lookahead"`` (a slot is checked where its follower is going
+        to be: along the realised path ahead of it and ``lookahead`` metres of
+        the plan) or ``"paper"`` (§5 literally: the convoy forms when the
+        current eq. (2) pose of any virtual follower, a disc of the
+        controllers' footprint plus ``margin``, overlaps an obstacle).
     """
 
     enabled: bool = True
@@ -159,6 +166,7 @@ class SwitchingConfig:
     margin: float = 0.05
     lookahead: float = 1.0
     hold_distance: float = 0.5
+    trigger: str = "lookahead"
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,7 @@ from formation_mj.scenario.params import (
     MAX_WHEEL_SPEED_RAD_S,
     MAX_WHEEL_SPEED_STD_RAD_S,
     NO_FILTER,
+    SWITCH_TRIGGERS,
     TIMESTEP_RANGE_S,
     WORLD_EXTENT_M,
     ControlConfig,
@@ -263,6 +264,7 @@ _PHYSICS = {"timestep": at_least(at_most(positive, TIMESTEP_RANGE_S[1], " s"),
 _SWITCHING = {
     "enabled": boolean, "convoy_spacing": _length, "ramp_distance": _length,
     "margin": _length0, "lookahead": _length0, "hold_distance": _length0,
+    "trigger": choice(SWITCH_TRIGGERS),
 }
 
 

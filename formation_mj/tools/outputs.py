@@ -37,6 +37,7 @@ MARKER = ".formation-mj.json"
 KNOWN_OUTPUTS: frozenset[str] = frozenset({
     "metrics.json", "timeseries.parquet", "run.rrd", "run.mcap", "trajectory.png",
     "states.png", "controls.png", "compare.md", "compare.json", "compare.png",
+    "paper-report.md", "paper-report.json", "paper-report.png",
 })
 #: What a sweep folder holds besides its marker: the files it rewrites and the
 #: part files it adds one by one (``parts/<run key>.json``, their temporary files).

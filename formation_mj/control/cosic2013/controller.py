@@ -62,7 +62,9 @@ class Cosic2013:
     )
     #: Keys of ``[control]`` that are older names of this controller's own keys
     #: (``[control] preset`` is ``[control.cosic2013] preset``, ...).
-    control_aliases: ClassVar[tuple[str, ...]] = ("preset", "saturation", "leader", "followers")
+    control_aliases: ClassVar[tuple[str, ...]] = (
+        "preset", "saturation", "heading_ts", "footprint", "derivative", "derivative_tau",
+        "leader", "followers")
 
     @classmethod
     def label(cls, config: Cosic2013Config | None) -> str:
@@ -94,7 +96,11 @@ class Cosic2013:
                     row[i] = getattr(own, name)
         rows["ts"][:] = h if cfg.heading_ts is None else cfg.heading_ts
         rows["wmax"][:] = g.wheel_speed_max
-        rows["footprint"][:] = g.footprint_radius
+        # The distance the controllers subtract: the bumper, or the paper's b.
+        footprint = g.footprint_radius if cfg.footprint == "bumper" else g.half_track
+        rows["footprint"][:] = footprint
+        rows["deriv_alpha"][:] = (1.0 if cfg.derivative == "difference"
+                                  else h / (cfg.derivative_tau + h))
         self._gains = Gains(**rows)
         leader, followers = cfg.gains(float(g.wheel_radius[0]), float(g.half_track[0]))
         self._kp_schedule = KpSchedule(followers.kp_min, followers.kp_max, followers.d_c1,
@@ -109,9 +115,10 @@ class Cosic2013:
         sw = setup.switching
         plan = setup.plan
         self._switch = FormationSwitch(
-            setup.p, setup.q, g.footprint_radius[1:], g.obstacle_centers, g.obstacle_radii,
+            setup.p, setup.q, footprint[1:], g.obstacle_centers, g.obstacle_radii,
             sw.convoy_spacing, sw.ramp_distance, sw.margin, sw.lookahead, sw.hold_distance,
-            plan.path.s, plan.path.xy, plan.path.heading, enabled=sw.enabled)
+            plan.path.s, plan.path.xy, plan.path.heading, enabled=sw.enabled,
+            trigger=sw.trigger)
         self._switch.check_start(start[0, :2], float(start[0, 2]))
         self._switch_tables = self._switch.tables
         # The leader's reference at every control step, computed at once.
@@ -120,7 +127,8 @@ class Cosic2013:
         self._lead = LeaderReference(xy, phi, vel,
                                      np.ascontiguousarray(plan.s_at(t_all), dtype=float))
         self._state = State(np.zeros((n, 2)), np.full(n, leader.kp), start.copy(),
-                            np.zeros((nf + 1, 2)), np.empty((7, n)))
+                            np.zeros((nf + 1, 2)), np.empty((7, n)), np.zeros((n, 2)),
+                            np.zeros((n, 2)))
         self._h = h
         self._args: tuple | None = None
         self._out_of: StepOutput | None = None

@@ -34,6 +34,7 @@ from typing import Any
 from formation_mj.scenario.validation import (
     Checker,
     Invalid,
+    at_most,
     choice,
     fraction,
     nonneg,
@@ -45,6 +46,11 @@ from formation_mj.scenario.validation import (
 PRESETS: tuple[str, ...] = ("paper", "smooth")
 #: Saturation policies of eq. (9)'s output (the kernels take their index).
 SATURATIONS: tuple[str, ...] = ("clip", "scale")
+#: What the controllers' distances (eqs. 6, 7, 9, 11, the switching) subtract: the
+#: model's bumper radius, or the paper's robot dimension b (the half track).
+FOOTPRINTS: tuple[str, ...] = ("bumper", "b")
+#: How v* (eq. 2) and the velocities of eq. (7) are taken from consecutive poses.
+DERIVATIVES: tuple[str, ...] = ("difference", "filtered")
 
 
 def gain(default: float, check: Checker) -> Any:
@@ -147,12 +153,25 @@ class Cosic2013Config:
         or ``"scale"`` both wheels by one factor (keeps the curvature).
     heading_ts : the T_s that divides the heading error in eq. (5) [s];
         None: the control period (the paper's "sampling time").
+    footprint : ``"bumper"`` (the model's bumper radius, 0.18 m: what touches)
+        or ``"b"`` (the paper's robot dimension b = the half track, 0.15 m,
+        with which the paper tuned d_kO, d_kV, d_c1, d_c2): the distance the
+        controllers subtract in eqs. (6), (7), (9), (11) and the switching.
+        The bumper stays the physical collider.
+    derivative : ``"difference"`` (the paper's reading: v* of eq. (2) and the
+        robots' velocities of eq. (7) are one-period backward differences of
+        consecutive poses) or ``"filtered"`` (the same through a first-order
+        low-pass of time constant ``derivative_tau``).
+    derivative_tau : the filter's time constant τ [s]: v ← v + h/(τ+h)·(v_raw − v).
     leader, followers : the gains the scenario sets itself, over the preset.
     """
 
     preset: str = "paper"
     saturation: str = "clip"
     heading_ts: float | None = None
+    footprint: str = "bumper"
+    derivative: str = "difference"
+    derivative_tau: float = 0.1
     leader: Values = ()
     followers: Values = field(default=())
 
@@ -165,7 +184,8 @@ class Cosic2013Config:
     def as_dict(self) -> dict[str, Any]:
         """For ``metrics.json``: the preset, the policy and the scenario's own gains."""
         return {"preset": self.preset, "saturation": self.saturation,
-                "heading_ts": self.heading_ts,
+                "heading_ts": self.heading_ts, "footprint": self.footprint,
+                "derivative": self.derivative, "derivative_tau": self.derivative_tau,
                 "leader": dict(self.leader), "followers": dict(self.followers)}
 
 
@@ -191,12 +211,18 @@ def parse_config(raw: Mapping[str, Any], key: str) -> Cosic2013Config:
         d_c2 <= d_c1, kp_min > kp_max.
     """
     top = table(dict(raw), key, {"preset": choice(PRESETS), "saturation": choice(SATURATIONS),
-                                 "heading_ts": positive,
+                                 "heading_ts": at_most(positive, 100.0, " s"),
+                                 "footprint": choice(FOOTPRINTS),
+                                 "derivative": choice(DERIVATIVES),
+                                 "derivative_tau": at_most(positive, 100.0, " s"),
                                  "leader": lambda v, k: v, "followers": lambda v, k: v})
     cfg = Cosic2013Config(
         preset=top.get("preset", Cosic2013Config.preset),
         saturation=top.get("saturation", Cosic2013Config.saturation),
         heading_ts=top.get("heading_ts"),
+        footprint=top.get("footprint", Cosic2013Config.footprint),
+        derivative=top.get("derivative", Cosic2013Config.derivative),
+        derivative_tau=top.get("derivative_tau", Cosic2013Config.derivative_tau),
         leader=_gains_table(top.get("leader", {}), f"{key}.leader", LeaderGains),
         followers=_gains_table(top.get("followers", {}), f"{key}.followers", FollowerGains),
     )

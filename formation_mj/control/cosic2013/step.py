@@ -73,6 +73,9 @@ class Gains(NamedTuple):
     d_ko, d_kv : OAC / VAC activation distances [m].
     wmax : wheel speed limit from the model [rad/s].
     footprint : the distance the controllers subtract for a robot [m].
+    deriv_alpha : the first-order filter's weight of a new backward difference
+        in v* (eq. 2) and the velocities of eq. (7), h/(τ+h); 1 = the plain
+        difference (the paper's reading).
     """
 
     ti: np.ndarray
@@ -90,6 +93,7 @@ class Gains(NamedTuple):
     d_kv: np.ndarray
     wmax: np.ndarray
     footprint: np.ndarray
+    deriv_alpha: np.ndarray
 
 
 class KpSchedule(NamedTuple):
@@ -134,6 +138,8 @@ class State(NamedTuple):
     prev_meas : (n, 3) last measured poses (the velocities of eq. 7).
     prev_ref : (nf + 1, 2) last follower references [m] (row nf: 1 once set).
     scratch : (7, n) work space.
+    vel : (n, 2) the velocities of eq. (7) [m/s] (filtered, with ``deriv_alpha`` < 1).
+    v_ref : (n, 2) the followers' v* of eq. (2) [m/s] (row 0 unused).
     """
 
     e_int: np.ndarray
@@ -141,6 +147,8 @@ class State(NamedTuple):
     prev_meas: np.ndarray
     prev_ref: np.ndarray
     scratch: np.ndarray
+    vel: np.ndarray
+    v_ref: np.ndarray
 
 
 class Output(NamedTuple):
@@ -223,9 +231,9 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
     # References: the leader's from the plan, the followers' from eq. (2).
     p_now, q_now = scratch[2, :nf], scratch[3, :nf]
     switched = switch_update(meas[0, 0], meas[0, 1], meas[0, 2], s_now, lead.sigma[k],
-                             to_gap[0] + fp[0], switch, p_now, q_now)
+                             to_gap[0] + fp[0], switch, path, p_now, q_now)
     ref = out.reference
-    v_ref = np.empty((n, 2))
+    v_ref, alpha = state.v_ref, gains.deriv_alpha
     ref[0, 0], ref[0, 1], ref[0, 2] = lead.xy[k, 0], lead.xy[k, 1], lead.phi[k]
     v_ref[0, 0], v_ref[0, 1] = lead.vel[k, 0], lead.vel[k, 1]
     have_prev = prev_ref[nf, 0] == 1.0
@@ -233,17 +241,24 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
         x, y, phi = slot_pose_state(path, s_now, p_now[i], q_now[i])
         ref[i + 1, 0], ref[i + 1, 1], ref[i + 1, 2] = x, y, phi
         if have_prev:
-            v_ref[i + 1, 0] = (x - prev_ref[i, 0]) / h
-            v_ref[i + 1, 1] = (y - prev_ref[i, 1]) / h
+            vx, vy = (x - prev_ref[i, 0]) / h, (y - prev_ref[i, 1]) / h
+            a = alpha[i + 1]
+            if a < 1.0:  # v* of eq. (2) through the first-order filter
+                vx = v_ref[i + 1, 0] + a * (vx - v_ref[i + 1, 0])
+                vy = v_ref[i + 1, 1] + a * (vy - v_ref[i + 1, 1])
+            v_ref[i + 1, 0], v_ref[i + 1, 1] = vx, vy
         else:
             v_ref[i + 1, 0] = v_ref[i + 1, 1] = 0.0
         prev_ref[i, 0], prev_ref[i, 1] = x, y
     prev_ref[nf, 0] = 1.0
     # Eq. (7): velocities from the measured poses' backward difference.
-    vel = np.empty((n, 2))
+    vel = state.vel
     for i in range(n):
-        vel[i, 0] = (meas[i, 0] - prev_meas[i, 0]) / h
-        vel[i, 1] = (meas[i, 1] - prev_meas[i, 1]) / h
+        vx, vy = (meas[i, 0] - prev_meas[i, 0]) / h, (meas[i, 1] - prev_meas[i, 1]) / h
+        if alpha[i] < 1.0:
+            vx = vel[i, 0] + alpha[i] * (vx - vel[i, 0])
+            vy = vel[i, 1] + alpha[i] * (vy - vel[i, 1])
+        vel[i, 0], vel[i, 1] = vx, vy
     prev_meas[:] = meas
     tv_gap, tv_bearing, tv_closing = scratch[4], scratch[5], scratch[6]
     tv_index = np.empty(n, np.int64)
