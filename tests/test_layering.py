@@ -1,7 +1,7 @@
 """The house: layers import only downwards, and the controllers never import mujoco.
 
-The data flows scenario → world → control → safety → simulation → metrics →
-sinks → tools → CLI, and each layer may use only the layers before it (a module may
+The data flows scenario → world → control → safety → sensing → simulation →
+metrics → sinks → tools → CLI, and each layer may use only the layers before it (a module may
 use its own layer). Imports inside functions count: they are still a tie.
 """
 
@@ -22,6 +22,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("formation_mj.world",),
     ("formation_mj.control",),
     ("formation_mj.safety",),
+    ("formation_mj.sensing",),
     ("formation_mj.simulation",),
     ("formation_mj.metrics",),
     ("formation_mj.sinks",),

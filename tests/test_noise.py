@@ -10,8 +10,8 @@ from conftest import MINIMAL
 
 from formation_mj.cli import main
 from formation_mj.scenario import ScenarioError, load_scenario
+from formation_mj.sensing.sensors import PoseFixes
 from formation_mj.simulation import prepare
-from formation_mj.simulation.noise import SensorActuatorNoise
 from formation_mj.world.plants import make_plant
 from formation_mj.world.scene import PhysicalVariation
 
@@ -67,15 +67,26 @@ def test_kinematic_plant_ignores_physical_variation(write_scenario):
     assert prep.variation is None
 
 
-def test_measurement_and_actuation_noise_statistics():
+def test_measurement_noise_statistics():
+    """A fix every step: truth + N(0, σ²) per component, heading wrapped."""
     rng = np.random.default_rng(0)
-    noise = SensorActuatorNoise(rng, np.array([0.01, 0.01, 0.02]), 0.5)
-    truth = np.zeros((20000, 3))
-    err = noise.measure(truth)
+    fixes = PoseFixes(20000, 1, 0, 0.01, 0.02)
+    fixes.sample(0, np.zeros((20000, 3)), rng)
+    err = fixes.deliver(0)[0].z
     np.testing.assert_allclose(err.std(axis=0), [0.01, 0.01, 0.02], rtol=0.03)
     np.testing.assert_allclose(err.mean(axis=0), 0.0, atol=1e-3)
-    cmd = noise.actuate(np.full((20000, 2), 10.0))
-    assert cmd.std() == pytest.approx(0.5, rel=0.03)
+
+
+def test_actuation_noise_statistics(write_scenario):
+    from formation_mj.sensing.layer import Sensing
+    from formation_mj.simulation.prepare import streams
+
+    sc = load_scenario(write_scenario(NOISY))
+    prep = prepare(sc)
+    rngs = streams(0)
+    layer = Sensing(sc, prep.geometry, prep.plant.poses(), rngs[1], rngs[3])
+    cmd = np.stack([layer.actuate(np.full((2, 2), 10.0)) for _ in range(5000)])
+    assert cmd.std() == pytest.approx(sc.noise.wheel_speed_std, rel=0.03)
 
 
 def _sha(path) -> str:

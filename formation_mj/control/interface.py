@@ -151,6 +151,9 @@ class ControlSetup:
     rng : the controller's own seeded generator (from the scenario's seed).
     config : the validated ``[control.<name>]`` table (what ``parse_config``
         returned; None for a controller without one).
+    path_sampling : how a controller that follows the realised leader path
+        (eq. 2) samples it: ``"distance"`` or ``"progress"``
+        (:class:`~formation_mj.control.references.LeaderPath`; ``[sensing]``).
     """
 
     robot_names: tuple[str, ...]
@@ -165,6 +168,7 @@ class ControlSetup:
     start: np.ndarray
     rng: np.random.Generator
     config: Any = None
+    path_sampling: str = "distance"
 
     @property
     def n_robots(self) -> int:

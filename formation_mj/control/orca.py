@@ -94,7 +94,12 @@ from formation_mj.control.interface import (
     Signal,
     StepOutput,
 )
-from formation_mj.control.references import LeaderPath, PathState, path_append, slot_pose_one
+from formation_mj.control.references import (
+    LeaderPath,
+    PathState,
+    path_append_state,
+    slot_pose_one,
+)
 from formation_mj.control.switching import (
     FormationSwitch,
     blend,
@@ -355,8 +360,7 @@ def preferred_velocities(k: int, h: float, meas: np.ndarray, wheels: np.ndarray,
     sw = switch_tables(plain_switch)
     n = meas.shape[0]
     nf = n - 1
-    path_append(path.s, path.xy, path.phi, path.count, meas[0, 0], meas[0, 1], meas[0, 2],
-                path.min_step)
+    path_append_state(path, meas[0, 0], meas[0, 1], meas[0, 2])
     s_now = path.s[path.count[0] - 1]
     switched = switch_update(meas[0, 0], meas[0, 1], meas[0, 2], s_now, lead_sigma[k],
                              -np.inf, sw, path, p_now, q_now)
@@ -466,7 +470,8 @@ class Orca:
                 raise RuntimeError(f"RVO2 refused the polygon of {g.obstacle_names[j]}")
         sim.process_obstacles()
         self._sim = sim
-        self._path = LeaderPath(start[0], capacity=setup.steps + 1)
+        self._path = LeaderPath(start[0], capacity=setup.steps + 1,
+                                sampling=setup.path_sampling)
         sw = setup.switching
         plan = setup.plan
         self._switch = FormationSwitch(

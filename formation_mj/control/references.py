@@ -14,6 +14,21 @@ does not make t_f jump); before the leader has driven p_i the path is
 extended backwards as a straight line along its initial heading; the
 desired velocity v_Fi* is the backward difference of (x_Fi*, y_Fi*) over one
 control period.
+
+**Sampling.** ``"distance"`` (the default, the paper's reading): a new
+sample whenever the measured leader pose is ``min_step`` (1 µm) from the
+last one, s growing by that distance. With measurement jitter this rectifies
+the jitter: s grows by Σ|Δp̂| (7 mm per step at 5 mm of noise, where the
+leader drives 3.5 mm), so a slot p behind in arc length sits much closer to
+the leader. ``"progress"``: samples are taken against a progress signal
+π_k = π_{k−1} + (p̂_k − p̂_{k−1})·(cos φ̄_k, sin φ̄_k), φ̄_k the mid heading
+φ̂_{k−1} + wrap(φ̂_k − φ̂_{k−1})/2; a sample is stored when π exceeds its
+value at the last stored sample by ``min_step``, s growing by that excess,
+else only the last heading is updated. π telescopes: a position error
+enters it as e_k·d − e_0·d, bounded, not accumulated, and a displacement
+that comes back adds nothing. For a differential drive without side slip the
+displacement over a period is the chord of an arc along the mid heading, so
+noiseless, π advances by |Δp| and the path is the same (to rounding).
 """
 
 from __future__ import annotations
@@ -103,6 +118,8 @@ class PathState(NamedTuple):
     count : (1,) samples stored.
     heading0 : (2,) unit vector of the initial heading (the backward extension).
     min_step : smallest displacement stored as a new sample [m].
+    progress : (6,) [progress sampling 0/1, π [m], π at the last stored
+        sample [m], the last pose x, y [m], φ [rad]] (:func:`path_append_progress`).
     """
 
     s: np.ndarray
@@ -111,12 +128,49 @@ class PathState(NamedTuple):
     count: np.ndarray
     heading0: np.ndarray
     min_step: float
+    progress: np.ndarray
+
+
+#: Realised-path sampling of eq. (2) (module docstring).
+SAMPLINGS: tuple[str, ...] = ("distance", "progress")
+
+
+@njit(cache=True)
+def path_append_progress(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, count: np.ndarray,
+                         x: float, y: float, heading: float, min_step: float,
+                         progress: np.ndarray) -> None:
+    """Add a leader pose sampled against the progress signal π (module docstring).
+
+    ``progress`` (6,) = [1, π, π at the last stored sample, last x, last y,
+    last φ], updated in place.
+    """
+    mid = progress[5] + 0.5 * wrap1(heading - progress[5])
+    progress[1] += (x - progress[3]) * np.cos(mid) + (y - progress[4]) * np.sin(mid)
+    progress[3], progress[4], progress[5] = x, y, heading
+    i = count[0] - 1
+    turned = phi[i] + wrap1(heading - phi[i])
+    advance = progress[1] - progress[2]
+    if advance < min_step:
+        phi[i] = turned
+        return
+    if count[0] >= s.size:
+        raise RuntimeError("LeaderPath capacity exceeded")
+    j = i + 1
+    s[j] = s[i] + advance
+    xy[j, 0], xy[j, 1] = x, y
+    phi[j] = turned
+    count[0] = j + 1
+    progress[2] = progress[1]
 
 
 @njit(cache=True)
 def path_append_state(path: PathState, x: float, y: float, heading: float) -> None:
-    """:func:`path_append` on a :class:`PathState`."""
-    path_append(path.s, path.xy, path.phi, path.count, x, y, heading, path.min_step)
+    """:func:`path_append` (or :func:`path_append_progress`) on a :class:`PathState`."""
+    if path.progress[0] == 1.0:
+        path_append_progress(path.s, path.xy, path.phi, path.count, x, y, heading,
+                             path.min_step, path.progress)
+    else:
+        path_append(path.s, path.xy, path.phi, path.count, x, y, heading, path.min_step)
 
 
 @njit(cache=True)
@@ -167,9 +221,13 @@ class LeaderPath:
     start : (3,) leader start pose x [m], y [m], φ [rad].
     capacity : maximum number of samples (control steps + 1).
     min_step : smallest displacement stored as a new sample [m].
+    sampling : ``"distance"`` or ``"progress"`` (module docstring).
     """
 
-    def __init__(self, start: np.ndarray, capacity: int, min_step: float = 1e-6) -> None:
+    def __init__(self, start: np.ndarray, capacity: int, min_step: float = 1e-6,
+                 sampling: str = "distance") -> None:
+        if sampling not in SAMPLINGS:
+            raise ValueError(f"unknown sampling {sampling!r} (expected one of {SAMPLINGS})")
         self.s = np.empty(capacity + 1)
         self.xy = np.empty((capacity + 1, 2))
         self.phi = np.empty(capacity + 1)
@@ -179,11 +237,14 @@ class LeaderPath:
         self.count = np.ones(1, dtype=np.int64)
         self.min_step = float(min_step)
         self.heading0 = np.array([np.cos(start[2]), np.sin(start[2])])
+        self.progress = np.array([float(sampling == "progress"), 0.0, 0.0,
+                                  start[0], start[1], start[2]], dtype=float)
 
     @property
     def state(self) -> PathState:
         """The live arrays, for the compiled steps."""
-        return PathState(self.s, self.xy, self.phi, self.count, self.heading0, self.min_step)
+        return PathState(self.s, self.xy, self.phi, self.count, self.heading0, self.min_step,
+                         self.progress)
 
     @property
     def length(self) -> float:
@@ -197,9 +258,8 @@ class LeaderPath:
         return np.array([self.xy[i, 0], self.xy[i, 1], self.phi[i]])
 
     def append(self, pose: np.ndarray) -> None:
-        """Add the leader's pose (3,) if it moved by at least ``min_step``."""
-        path_append(self.s, self.xy, self.phi, self.count, float(pose[0]), float(pose[1]),
-                    float(pose[2]), self.min_step)
+        """Add the leader's pose (3,) if it moved (progressed) by at least ``min_step``."""
+        path_append_state(self.state, float(pose[0]), float(pose[1]), float(pose[2]))
 
     def sample(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position (k, 2) [m] and heading (k,) [rad] at arc lengths ``s`` (k,) [m]."""

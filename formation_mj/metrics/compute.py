@@ -378,6 +378,7 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
         "mode_switches": r.mode_switches,
         "noise": _noise_json(prep),
         "safety": _safety_json(prep, r),
+        "sensing": r.sensing,
         "safety_infeasible_steps": (None if r.safety is None
                                     else r.safety.get("infeasible_steps")),
         "controller_us_per_step": _us(r.controller_s, r.steps),

@@ -9,7 +9,7 @@ gains of the paper's controllers belong to that controller:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 #: Plausibility bounds. A value outside them is refused naming its key (exit 2):
@@ -234,3 +234,147 @@ def as_dict(obj: Any) -> dict[str, Any]:
         v = getattr(obj, f.name)
         out[f.name] = as_dict(v) if hasattr(v, "__dataclass_fields__") else v
     return out
+
+
+#: ``[sensing]`` choices: what the controllers' pose comes from, where the OAC's
+#: obstacle comes from, where the VAC's neighbours and eq. (2)'s leader come from.
+ESTIMATORS: tuple[str, ...] = ("none", "ekf")
+OBSTACLE_SOURCES: tuple[str, ...] = ("map", "lidar")
+NEIGHBOUR_SOURCES: tuple[str, ...] = ("truth", "comms")
+
+
+@dataclass(frozen=True)
+class PoseSensing:
+    """``[sensing.pose]``: an external pose fix (motion capture, UWB).
+
+    Attributes
+    ----------
+    std_m : white noise on the fixed x and y [m].
+    heading_std_rad : white noise on the fixed heading [rad].
+    heading : the fix measures the heading too (motion capture); false: position
+        only (UWB).
+    rate_hz : fixes per second; None: one every control step. 1 / rate_hz must
+        be a whole number of control periods.
+    latency_s : a fix taken at t arrives at t + latency_s; a whole number of
+        control periods.
+    """
+
+    std_m: float = 0.0
+    heading_std_rad: float = 0.0
+    heading: bool = True
+    rate_hz: float | None = None
+    latency_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class EncoderSensing:
+    """``[sensing.encoders]``: ``ticks_per_rev`` counts per wheel revolution (0: exact)."""
+
+    ticks_per_rev: int = 1024
+
+
+@dataclass(frozen=True)
+class GyroSensing:
+    """``[sensing.gyro]``: white noise ``std_rad_s`` and a constant ``bias_rad_s`` [rad/s]
+    on the yaw rate (the estimator does not know the bias)."""
+
+    std_rad_s: float = 0.01
+    bias_rad_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class EkfSettings:
+    """``[sensing.ekf]``: the additive process noise per control step, Q₀ =
+    diag(q_xy, q_xy, q_phi) [m², m², rad²]. It must trust odometry: with larger
+    q_xy the estimate follows the fixes' noise (docs/sensing.md)."""
+
+    q_xy: float = 1e-8
+    q_phi: float = 1e-6
+
+
+@dataclass(frozen=True)
+class LidarSensing:
+    """``[sensing.lidar]``: a planar range scanner on each robot.
+
+    Attributes
+    ----------
+    rays : rays per scan, evenly spaced over 360°.
+    range_m : maximum range [m] (no return beyond).
+    std_m : white noise on each range [m].
+    dropout : probability that a ray returns nothing.
+    margin_m : a return within a neighbour's footprint plus this of its
+        (shared) position is that robot's, not an obstacle's [m].
+    """
+
+    rays: int = 180
+    range_m: float = 3.0
+    std_m: float = 0.01
+    dropout: float = 0.0
+    margin_m: float = 0.05
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """``[sensing]``: what the controllers know, and how they know it.
+
+    Attributes
+    ----------
+    estimator : ``"none"`` (the controllers see the latest pose fix, or the
+        truth without one) or ``"ekf"`` (a per-robot EKF from the encoders and
+        the gyro, corrected by the fixes).
+    obstacles : ``"map"`` (the known cylinders) or ``"lidar"`` (the OAC's
+        nearest obstacle from the scan).
+    neighbours : ``"truth"`` or ``"comms"`` (the VAC's neighbours and eq. (2)'s
+        leader path from the states the robots broadcast, ``[comms]``).
+    path_sampling : how eq. (2)'s realised leader path is sampled,
+        ``"distance"`` or ``"progress"`` (:mod:`formation_mj.control.references`);
+        None: ``"progress"`` with an estimator, else ``"distance"``.
+    pose, encoders, gyro, ekf, lidar : the sensors' and the estimator's settings.
+    given : the scenario has a ``[sensing]`` table (else: the ideal testbed, or
+        the older ``[noise]`` pose noise, which is a fix every step).
+    """
+
+    estimator: str = "none"
+    obstacles: str = "map"
+    neighbours: str = "truth"
+    path_sampling: str | None = None
+    pose: PoseSensing = field(default_factory=PoseSensing)
+    encoders: EncoderSensing = field(default_factory=EncoderSensing)
+    gyro: GyroSensing = field(default_factory=GyroSensing)
+    ekf: EkfSettings = field(default_factory=EkfSettings)
+    lidar: LidarSensing = field(default_factory=LidarSensing)
+    given: bool = False
+
+    @property
+    def sampling(self) -> str:
+        """The realised-path sampling in effect."""
+        if self.path_sampling is not None:
+            return self.path_sampling
+        return "progress" if self.estimator != "none" else "distance"
+
+
+@dataclass(frozen=True)
+class CommsConfig:
+    """``[comms]``: what each robot broadcasts (its pose as the controllers see it).
+
+    Attributes
+    ----------
+    rate_hz : broadcasts per second per robot; None: every control step.
+    latency_s : a message sent at t arrives at t + latency_s (a whole number of
+        control periods).
+    loss : probability that a message is lost (for every receiver: one
+        broadcast medium).
+    """
+
+    rate_hz: float | None = None
+    latency_s: float = 0.0
+    loss: float = 0.0
+
+
+@dataclass(frozen=True)
+class ActuationConfig:
+    """``[actuation]``: ``latency_s``, the delay between a command's computation and its
+    application (a whole number of control periods; the robots hold still before
+    the first command arrives)."""
+
+    latency_s: float = 0.0

@@ -54,14 +54,18 @@ from formation_mj.scenario.params import (
     SWITCH_TRIGGERS,
     TIMESTEP_RANGE_S,
     WORLD_EXTENT_M,
+    ActuationConfig,
+    CommsConfig,
     ControlConfig,
     NoiseConfig,
     PathConfig,
     PhysicsConfig,
     RobotVariation,
     SafetyConfig,
+    SensingConfig,
     SwitchingConfig,
 )
+from formation_mj.scenario.sensing_schema import parse_actuation, parse_comms, parse_sensing
 from formation_mj.scenario.validation import (
     Checker,
     Invalid,
@@ -173,6 +177,9 @@ class Scenario:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     leader_wheel_speed_max: float = LEADER_WHEEL_SPEED_MAX
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
+    comms: CommsConfig = field(default_factory=CommsConfig)
+    actuation: ActuationConfig = field(default_factory=ActuationConfig)
 
     @property
     def robot_names(self) -> tuple[str, ...]:
@@ -247,7 +254,8 @@ _TOP = {
     "followers": lambda v, k: v, "obstacles": lambda v, k: v, "control": lambda v, k: v,
     "physics": lambda v, k: v, "switching": lambda v, k: v, "expect": lambda v, k: v,
     "safety": lambda v, k: v,
-    "noise": lambda v, k: v,
+    "noise": lambda v, k: v, "sensing": lambda v, k: v, "comms": lambda v, k: v,
+    "actuation": lambda v, k: v,
 }
 _PATH = {
     "start": _point, "goal": _point, "waypoints": points_in_world(WORLD_EXTENT_M),
@@ -470,6 +478,11 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
 
     path = PathConfig(**path_raw)
     noise = _noise(top.get("noise", {}), ("leader", *(f.name for f in followers)))
+    sensing = parse_sensing(top.get("sensing", {}), noise, control.control_period)
+    comms = parse_comms(top.get("comms", {}), control.control_period)
+    actuation = parse_actuation(top.get("actuation", {}), control.control_period)
+    if "comms" in top and sensing.neighbours != "comms":
+        raise Invalid("comms", "the robots broadcast only with sensing.neighbours = \"comms\"")
     safety = _safety(top.get("safety", {}))
     expect = None
     if "expect" in top:
@@ -482,6 +495,7 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
         leader_start=leader["start"], followers=tuple(followers),
         obstacles=tuple(obstacles), path=path, control=control, physics=physics,
         switching=switching, expect=expect, noise=noise, safety=safety,
+        sensing=sensing, comms=comms, actuation=actuation,
         leader_wheel_speed_max=(LEADER_WHEEL_SPEED_MAX if leader_wmax is None
                                 else leader_wmax),
     )

@@ -33,7 +33,8 @@ import numpy as np
 
 from formation_mj.control.interface import ControlSetup, Observation, StepOutput
 from formation_mj.control.references import LeaderPath
-from formation_mj.simulation.noise import SensorActuatorNoise
+from formation_mj.sensing.layer import Sensing
+from formation_mj.sensing.layer import active as sensing_active
 from formation_mj.simulation.prepare import Prepared, prepare, streams
 from formation_mj.simulation.record import Record, record_step
 from formation_mj.world.contacts import ContactSamples, concat_samples, merge_events
@@ -72,7 +73,7 @@ def setup_of(prep: Prepared) -> ControlSetup:
         q=np.array([f.q for f in sc.followers], dtype=float),
         switching=sc.switching, control_period=sc.control.control_period,
         steps=sc.n_steps, start=prep.plant.poses(), rng=streams(sc.seed)[2],
-        config=sc.control.config)
+        config=sc.control.config, path_sampling=sc.sensing.sampling)
 
 
 def _summary(safety: Any, fname: str, rec: Record) -> dict[str, Any]:
@@ -125,12 +126,17 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     # One signal table: the controller's rows, then the filter's (both fill them in place).
     out = StepOutput.allocate(n, len(signals))
     all_signals = out.signals
-    nc = prep.n_controller_signals
-    out.signals, filter_signals = all_signals[:nc], all_signals[nc:]
+    nc, nf = prep.n_controller_signals, prep.n_filter_signals
+    out.signals = all_signals[:nc]
+    filter_signals, sensing_signals = all_signals[nc:nc + nf], all_signals[nc + nf:]
     nominal = np.empty((n, 2))
     pose = plant.poses()
     obs = Observation(0, 0.0, pose, plant.wheel_speeds())
-    noise = SensorActuatorNoise.from_scenario(sc, streams(sc.seed)[1])
+    sensing = None
+    if sensing_active(sc):
+        rngs = streams(sc.seed)
+        sensing = Sensing(sc, g, pose, rngs[1], rngs[3])
+        sensing.reset(plant)
     # The recorded formation slots follow the leader's true path.
     truth_path = plain(LeaderPath(pose[0], capacity=steps + 1).state)
     p_form, q_form = setup.p, setup.q
@@ -144,7 +150,10 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             pose = plant.poses()
             wheels = plant.wheel_speeds()
             obs.k, obs.t, obs.wheels = k, k * h, wheels
-            obs.pose = pose if noise is None else noise.measure(pose)
+            if sensing is None:
+                obs.pose = pose
+            else:
+                sensing.observe(k, pose, plant, obs, sensing_signals)
             t0 = time.perf_counter()
             try:
                 event = controller.step(obs, out)
@@ -175,7 +184,7 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
                 break
             if event is not None:
                 rec.mode_switches.append({"t": round(k * h, 9), "to": str(event)})
-            plant.step(out.cmd if noise is None else noise.actuate(out.cmd))
+            plant.step(out.cmd if sensing is None else sensing.actuate(out.cmd))
             samples.append(plant.contact_samples())
             rec.steps = k + 1
             for obs_ in observers:
@@ -197,6 +206,8 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
         rec.contacts = concat_samples(samples, geometric=plant.kind != "mujoco")
         if safety is not None:
             rec.safety = _summary(safety, fname, rec)
+        if sensing is not None:
+            rec.sensing = sensing.summary()
         for obs_ in observers:
             obs_.close(rec)
     if progress is not None:

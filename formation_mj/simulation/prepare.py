@@ -18,6 +18,7 @@ from formation_mj.scenario import Scenario, ScenarioError
 from formation_mj.scenario.params import NO_FILTER
 from formation_mj.scenario.registry import SAFETY, declarations, load
 from formation_mj.scenario.validation import Invalid
+from formation_mj.sensing.layer import declared as sensing_declared
 from formation_mj.world.geometry import FleetGeometry
 from formation_mj.world.plants import Plant, make_plant
 from formation_mj.world.scene import PhysicalVariation, default_wheel_friction
@@ -58,7 +59,14 @@ class Prepared:
         if self.safety is not None:
             f_signals, _, f_metrics = declarations(self.safety)
             signals, metrics = (*signals, *f_signals), (*metrics, *f_metrics)
-        return signals, modes, metrics
+        s_signals, s_metrics = sensing_declared(self.scenario)
+        return (*signals, *s_signals), modes, (*metrics, *s_metrics)
+
+    @property
+    def n_filter_signals(self) -> int:
+        """How many of :meth:`declared`'s signals, after the controller's, are the filter's
+        (the sensing layer's follow)."""
+        return 0 if self.safety is None else len(declarations(self.safety)[0])
 
     @property
     def n_controller_signals(self) -> int:
@@ -70,10 +78,16 @@ def _start_key(i: int) -> str:
     return "leader.start" if i == 0 else f"followers[{i}].start"
 
 
+#: The run's independent random streams, in :func:`streams` order.
+STREAMS: tuple[str, ...] = ("variation", "noise", "controller", "sensors", "lidar", "comms")
+
+
 def streams(seed: int) -> tuple[np.random.Generator, ...]:
-    """Independent seeded generators: physical variation, measurement/actuation noise,
-    the controller's own stream (in that order; adding a stream keeps the others)."""
-    return tuple(np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+    """Independent seeded generators, named by :data:`STREAMS`: physical variation, the
+    pose fixes and actuation error, the controller's own, the encoders and gyro, the
+    scanner, the radio (appending a stream keeps the others' draws)."""
+    return tuple(np.random.default_rng(s)
+                 for s in np.random.SeedSequence(seed).spawn(len(STREAMS)))
 
 
 def draw_variation(sc: Scenario) -> PhysicalVariation | None:
@@ -113,6 +127,7 @@ def _safety_filter(sc: Scenario, controller: type) -> type | None:
         return None
     cls = load(sc.safety.filter, "safety.filter", SAFETY)
     mine = {s.name for s in declarations(controller)[0]}
+    mine |= {s.name for s in sensing_declared(sc)[0]}
     clash = sorted(mine & {s.name for s in declarations(cls)[0]})
     if clash:
         raise Invalid("safety.filter", f"safety filter {sc.safety.filter!r} declares signals "

@@ -66,6 +66,7 @@ class Record:
     controller_s, safety_s : wall time spent in the controller's and the safety
         filter's step calls [s] (timing only: not part of a run's result).
     safety : the safety filter's run summary (its ``summary()``), None without one.
+    sensing : the sensing layer's run summary, None without one.
     """
 
     t: np.ndarray
@@ -84,6 +85,7 @@ class Record:
     controller_s: float = 0.0
     safety_s: float = 0.0
     safety: dict[str, Any] | None = None
+    sensing: dict[str, Any] | None = None
 
     @classmethod
     def allocate(cls, steps: int, robots: int, signal_names: tuple[str, ...] = (),

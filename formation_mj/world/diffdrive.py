@@ -31,6 +31,12 @@ CHASSIS = "chassis"
 OBSTACLE_CLASS = "obstacle"
 #: The keyframe holding a scene's start poses.
 START_KEY = "start"
+#: The wheel encoders (``jointpos`` sensors), [left, right], and the yaw-rate gyro.
+ENCODERS: tuple[str, str] = ("left_encoder", "right_encoder")
+GYRO = "gyro"
+#: The sensor sites: the gyro's frame and the planar scanner's origin.
+IMU_SITE = "imu"
+LIDAR_SITE = "lidar"
 
 
 def scoped(robot: str, name: str) -> str:

@@ -36,7 +36,7 @@ from formation_mj.world.contacts import (
     GeometricOverlaps,
     classify_contacts,
 )
-from formation_mj.world.diffdrive import BUMPER, scoped
+from formation_mj.world.diffdrive import BUMPER, ENCODERS, GYRO, scoped
 from formation_mj.world.geometry import (
     FleetGeometry,
     GridTables,
@@ -100,6 +100,19 @@ class Plant(Protocol):
 
     def contact_samples(self) -> ContactSamples:
         """Contact samples since the last call (then cleared)."""
+        ...
+
+    def enable_sensors(self) -> None:
+        """Compute the robots' sensors from now on (off by default: a run without
+        sensing does not pay for them)."""
+        ...
+
+    def wheel_angles(self) -> np.ndarray:
+        """The wheel encoders' angles (n, 2) [rad], [left, right], unquantised."""
+        ...
+
+    def yaw_rates(self) -> np.ndarray:
+        """The gyros' yaw rates (n,) [rad/s]."""
         ...
 
 
@@ -250,6 +263,17 @@ class MujocoPlant:
         self.accel_bound = 2.0 * max(mu_max, 1e-3) * float(np.linalg.norm(model.opt.gravity))
         self._qpos_pose = np.ascontiguousarray(index.qpos_pose, dtype=np.int64)
         self._qvel_xy = np.ascontiguousarray(index.qvel_pose[:, :2], dtype=np.int64)
+        # The robots' sensors are computed only once a run asks for them.
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        names = geometry.robot_names
+
+        def adr(robot: str, sensor: str) -> int:
+            return int(model.sensor_adr[model.sensor(scoped(robot, sensor)).id])
+
+        self._encoder_adr = np.array([[adr(r, e) for e in ENCODERS] for r in names],
+                                     dtype=np.int64).reshape(-1, 2)
+        # The gyro's three components: z (the third) is the yaw rate.
+        self._gyro_adr = np.array([adr(r, GYRO) + 2 for r in names], dtype=np.int64)
 
     @property
     def time(self) -> float:
@@ -265,6 +289,20 @@ class MujocoPlant:
     def wheel_speeds(self) -> np.ndarray:
         """Wheel joint speeds (n, 2) [rad/s], [left, right]."""
         return self.data.qvel[self.index.qvel_wheel]
+
+    def enable_sensors(self) -> None:
+        """Compute the sensors of ``diffdrive.xml`` in every physics step from now on."""
+        self.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        mujoco.mj_forward(self.model, self.data)  # readings at the current state
+
+    def wheel_angles(self) -> np.ndarray:
+        """The ``jointpos`` encoders (n, 2) [rad]: after a period, the state one physics
+        step before its end (MuJoCo computes sensors before integrating)."""
+        return self.data.sensordata[self._encoder_adr]
+
+    def yaw_rates(self) -> np.ndarray:
+        """The gyros' z components (n,) [rad/s], at the encoders' instant."""
+        return self.data.sensordata[self._gyro_adr]
 
     def _warning_counts(self) -> tuple[int, ...]:
         return tuple(self.data.warning.number[: len(_WARNING_NAMES)].tolist())
@@ -420,6 +458,7 @@ class KinematicPlant:
         self._pose = starts.copy()
         self._pose[:, 2] = wrap_angle(self._pose[:, 2])
         self._wheels = np.zeros((n, 2))
+        self._angles = np.zeros((n, 2))
         self._periods = 0
         self._r = np.asarray(geometry.wheel_radius, dtype=float)
         self._b = np.asarray(geometry.half_track, dtype=float)
@@ -444,6 +483,17 @@ class KinematicPlant:
     def wheel_speeds(self) -> np.ndarray:
         """The last clipped command (n, 2) [rad/s] (zeros before the first step)."""
         return self._wheels.copy()
+
+    def enable_sensors(self) -> None:
+        """The ideal plant's sensors are exact and always available."""
+
+    def wheel_angles(self) -> np.ndarray:
+        """Wheel angles (n, 2) [rad]: the applied commands integrated over the periods."""
+        return self._angles.copy()
+
+    def yaw_rates(self) -> np.ndarray:
+        """Yaw rates (n,) [rad/s] of the last period, r (ω_R − ω_L) / (2b) (eq. 1)."""
+        return self._r / (2.0 * self._b) * (self._wheels[:, 1] - self._wheels[:, 0])
 
     def step(self, wheel_cmd: np.ndarray) -> None:
         """Clip the commands to ±wheel_speed_max, move along eq. 1 for one period.
@@ -470,6 +520,7 @@ class KinematicPlant:
         self._pose[:, 1] += chord * np.sin(mid)
         self._pose[:, 2] = wrap_angle(self._pose[:, 2] + h)
         self._wheels = w
+        self._angles += w * period
         self._periods += 1
         found = self._overlaps(self._pose[:, :2])
         if found is not None:

@@ -70,6 +70,12 @@
       <geom name="heading" class="visual" type="box" size="0.05 0.015 0.005" pos="0.11 0 0.095"
             material="marker"/>
       <geom name="bumper" class="bumper"/>
+      <!-- Sensor sites (README.md "Sensors"): imu at the chassis centre on the yaw axis with
+           the base's axes, so the gyro's z is the yaw rate; lidar on the yaw axis 0.135 m above
+           the floor, between the wheel tops (0.12 m) and the bumper top (0.15 m), so a
+           horizontal scan from it crosses every bumper and obstacle and no wheel. -->
+      <site name="imu" pos="0 0 0.04" size="0.01" group="4"/>
+      <site name="lidar" pos="0 0 0.075" size="0.01" group="4"/>
       <body name="left_wheel" pos="0 0.15 0">
         <!-- Disk 0.1 kg, width w = 0.025: I_axis = m r^2 / 2, I_diam = m (3 r^2 + w^2) / 12. -->
         <inertial pos="0 0 0" mass="0.1" diaginertia="9.5e-5 1.8e-4 9.5e-5"/>
@@ -93,4 +99,13 @@
     <velocity name="left" class="wheel" joint="left_wheel"/>
     <velocity name="right" class="wheel" joint="right_wheel"/>
   </actuator>
+
+  <sensor>
+    <!-- Wheel encoders: the hinge angles [rad], unquantised (formation_mj.sensing quantises
+         them to the scenario's ticks_per_rev). -->
+    <jointpos name="left_encoder" joint="left_wheel"/>
+    <jointpos name="right_encoder" joint="right_wheel"/>
+    <!-- Rate gyro [rad/s] in the imu site's frame; z is the yaw rate. -->
+    <gyro name="gyro" site="imu"/>
+  </sensor>
 </mujoco>

@@ -111,7 +111,8 @@ class Cosic2013:
                             VehicleFuzzy(followers.d_kv).tables)
         self._obstacles = ObstacleIndex(g.obstacle_centers, g.obstacle_radii).tables
         start = np.asarray(setup.start, dtype=float)
-        self._path = LeaderPath(start[0], capacity=setup.steps + 1)
+        self._path = LeaderPath(start[0], capacity=setup.steps + 1,
+                                sampling=setup.path_sampling)
         sw = setup.switching
         plan = setup.plan
         self._switch = FormationSwitch(

@@ -1,0 +1,198 @@
+"""The sensing layer of the loop: what the controllers know of the world, and when.
+
+Between the plant and the controllers (docs/sensing.md). Each control step,
+:meth:`Sensing.observe` turns the plant's state into the controllers'
+:class:`~formation_mj.control.interface.Observation`:
+
+* **pose** — with ``[sensing] estimator = "none"`` the latest pose fix that
+  has arrived (``[sensing.pose]``: noise, rate, latency; the truth without
+  fixes; the start pose before the first fix arrives); with ``"ekf"`` a
+  per-robot EKF (:mod:`formation_mj.sensing.ekf`) predicting from the
+  quantised wheel encoders and the gyro (read from the model's sensors,
+  :meth:`formation_mj.world.plants.Plant.wheel_angles`) and corrected by the
+  fixes as they arrive, latency replayed exactly;
+* **wheels** — the actual wheel speeds (the truth);
+
+and :meth:`Sensing.actuate` delays the commands by ``[actuation] latency_s``
+(the robots hold still until the first command arrives) and adds the older
+``[noise] wheel_speed_std`` error.
+
+What the layer adds to the record is declared like a controller's signals
+(:func:`declared`): the pose the controllers saw (``seen_x``, ``seen_y``,
+``seen_phi``), its error against the truth (``pose_error`` [m],
+``heading_error`` [rad]) and the age of the newest fix it rests on
+(``fix_age`` [s]); the metrics reduce them per robot (RMS and largest
+estimation error). Runs without any of these keys get no layer at all: the
+controllers see the truth, as before.
+
+Random draws: the pose fixes and the actuation error from the run's noise
+stream (as the older ``[noise]`` did, so those runs are unchanged), the
+gyro from a stream of its own.
+
+On the MuJoCo plant the encoders and the gyro are MuJoCo sensors, computed
+before the last physics step of a period: their readings, and the EKF's
+estimate, describe the robot one timestep (2 ms) before the control instant.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from formation_mj.control.interface import Observation, RobotMetric, Signal
+from formation_mj.scenario import Scenario
+from formation_mj.scenario.sensing_schema import latency_steps, period_steps
+from formation_mj.sensing.ekf import PoseEKF
+from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, odometry_inputs
+from formation_mj.world.geometry import FleetGeometry, wrap_angle
+
+#: The layer's signals about the pose the controllers saw.
+POSE_SIGNALS: tuple[Signal, ...] = (
+    Signal("seen_x", "m", "x the controllers saw (estimate or latest fix)", "pose seen"),
+    Signal("seen_y", "m", "y the controllers saw", "pose seen"),
+    Signal("seen_phi", "rad", "heading the controllers saw", "pose seen"),
+    Signal("pose_error", "m", "distance from the pose the controllers saw to the truth",
+           "estimation error"),
+    Signal("heading_error", "rad", "heading the controllers saw minus the truth, wrapped",
+           "estimation error"),
+    Signal("fix_age", "s", "age of the newest pose fix the pose rests on (0: the truth)",
+           "estimation error"),
+)
+POSE_METRICS: tuple[RobotMetric, ...] = (
+    RobotMetric("rms_pose_error_m", "pose_error", "rms", "m",
+                "RMS distance from the pose the controllers saw to the truth"),
+    RobotMetric("max_pose_error_m", "pose_error", "max", "m",
+                "largest distance from the pose the controllers saw to the truth",
+                expect_key="max_pose_error_m"),
+    RobotMetric("rms_heading_error_rad", "heading_error", "rms", "rad",
+                "RMS heading error of what the controllers saw"),
+)
+
+
+def sees_truth(sc: Scenario) -> bool:
+    """Whether the controllers of ``sc`` see the true poses at once (no pose layer)."""
+    s = sc.sensing
+    return (s.estimator == "none" and s.pose.std_m == 0.0 and s.pose.heading_std_rad == 0.0
+            and s.pose.rate_hz is None and s.pose.latency_s == 0.0)
+
+
+def active(sc: Scenario) -> bool:
+    """Whether ``sc`` needs the sensing layer at all."""
+    return (not sees_truth(sc) or sc.actuation.latency_s > 0.0
+            or sc.noise.wheel_speed_std > 0.0)
+
+
+def declared(sc: Scenario) -> tuple[tuple[Signal, ...], tuple[RobotMetric, ...]]:
+    """The signals and metrics the layer adds to a run of ``sc`` (none for the ideal one)."""
+    if sees_truth(sc):
+        return (), ()
+    return POSE_SIGNALS, POSE_METRICS
+
+
+class Sensing:
+    """The sensing layer of one run (module docstring).
+
+    Parameters
+    ----------
+    sc : the scenario.
+    geometry : the compiled model's geometry (wheel radius for the odometry).
+    start : (n, 3) the true start poses.
+    noise_rng : the run's noise stream (pose fixes, actuation error).
+    sensor_rng : the stream of the gyro.
+    """
+
+    def __init__(self, sc: Scenario, geometry: FleetGeometry, start: np.ndarray,
+                 noise_rng: np.random.Generator, sensor_rng: np.random.Generator) -> None:
+        self._sc = sc
+        cfg = sc.sensing
+        h = sc.control.control_period
+        self._h = h
+        n = geometry.n_robots
+        self._n = n
+        self._noise_rng, self._sensor_rng = noise_rng, sensor_rng
+        self._truth_only = sees_truth(sc)
+        p = cfg.pose
+        self._fixes = PoseFixes(n, period_steps(p.rate_hz, h, "sensing.pose.rate_hz"),
+                                latency_steps(p.latency_s, h, "sensing.pose.latency_s"),
+                                p.std_m, p.heading_std_rad, p.heading)
+        self._seen = np.array(start, dtype=float)
+        self._seen[:, 2] = wrap_angle(self._seen[:, 2])
+        self._fix_stamp = np.zeros(n, dtype=np.int64)  # the start pose counts as a fix at 0
+        self._wheel_std = sc.noise.wheel_speed_std
+        delay = latency_steps(sc.actuation.latency_s, h, "actuation.latency_s")
+        self._queue: deque[np.ndarray] = deque(np.zeros((n, 2)) for _ in range(delay))
+        self._ekf: PoseEKF | None = None
+        self._r = np.asarray(geometry.wheel_radius, dtype=float)
+        if cfg.estimator == "ekf":
+            self._encoders = Encoders(cfg.encoders.ticks_per_rev)
+            self._gyro = Gyro(cfg.gyro.std_rad_s, cfg.gyro.bias_rad_s)
+            q = np.array([cfg.ekf.q_xy, cfg.ekf.q_xy, cfg.ekf.q_phi])
+            self._ekf = PoseEKF(self._seen, np.diag([1e-6, 1e-6, 1e-4]), q,
+                                buffer_steps=self._fixes.latency_steps + 2)
+        self.dropped_fixes = 0
+
+    def reset(self, plant: Any) -> None:
+        """Start the odometry from the plant's sensors (the EKF needs them)."""
+        if self._ekf is None:
+            return
+        plant.enable_sensors()
+        self._enc = self._encoders.read(plant.wheel_angles())
+        self._rate = self._gyro.read(plant.yaw_rates(), self._sensor_rng)
+
+    def observe(self, k: int, truth: np.ndarray, plant: Any, obs: Observation,
+                signals: np.ndarray) -> None:
+        """Fill ``obs.pose`` with what the controllers know at step k, ``signals`` with
+        the layer's rows (:data:`POSE_SIGNALS`); ``truth`` (n, 3) the true poses."""
+        if self._truth_only:
+            obs.pose = truth
+            return
+        fixes = self._fixes
+        fixes.sample(k, truth, self._noise_rng)
+        arrived = fixes.deliver(k)
+        ekf = self._ekf
+        if ekf is not None:
+            if k > 0:
+                enc = self._encoders.read(plant.wheel_angles())
+                rate = self._gyro.read(plant.yaw_rates(), self._sensor_rng)
+                u, var = odometry_inputs(self._enc, enc, self._rate, rate, self._r, self._h,
+                                         self._encoders.increment_variance,
+                                         self._gyro.noise_std)
+                self._enc, self._rate = enc, rate
+                ekf.predict(u, var)
+            for fix in arrived:
+                ekf.fix(fix.stamp, fix.z, fix.mask, fix.r)
+                self._fix_stamp[fix.mask != 0] = fix.stamp
+            self._seen = ekf.pose
+        else:
+            for fix in arrived:
+                self._seen = fix.z
+                self._fix_stamp[:] = fix.stamp
+        obs.pose = self._seen
+        signals[0], signals[1], signals[2] = self._seen[:, 0], self._seen[:, 1], self._seen[:, 2]
+        signals[3] = np.hypot(self._seen[:, 0] - truth[:, 0], self._seen[:, 1] - truth[:, 1])
+        signals[4] = wrap_angle(self._seen[:, 2] - truth[:, 2])
+        signals[5] = (k - self._fix_stamp) * self._h
+
+    def actuate(self, cmd: np.ndarray) -> np.ndarray:
+        """The command the plant gets now: ``cmd`` after the actuation latency, with the
+        actuation error."""
+        if self._queue:
+            self._queue.append(cmd.copy())
+            cmd = self._queue.popleft()
+        if self._wheel_std > 0.0:
+            cmd = cmd + self._noise_rng.standard_normal(cmd.shape) * self._wheel_std
+        return cmd
+
+    def summary(self) -> dict[str, Any]:
+        """Run-level numbers for ``metrics.json`` ``sensing``."""
+        cfg = self._sc.sensing
+        out: dict[str, Any] = {
+            "estimator": cfg.estimator, "obstacles": cfg.obstacles,
+            "neighbours": cfg.neighbours, "path_sampling": cfg.sampling,
+            "pose_fixes_taken": self._fixes.taken,
+        }
+        if self._ekf is not None:
+            out["pose_fixes_dropped"] = int(self._ekf.dropped.sum())
+        return out
