@@ -183,15 +183,32 @@ class Observation:
     ----------
     k : control step index.
     t : its time [s].
-    pose : (robots, 3) measured poses x [m], y [m], φ [rad] in (-π, π]:
-        the truth, or the truth with the scenario's measurement noise.
+    pose : (robots, 3) each robot's own pose as it knows it, x [m], y [m],
+        φ [rad] in (-π, π]: the truth, the latest pose fix or the estimate
+        (``[sensing]``).
     wheels : (robots, 2) actual [left, right] wheel speeds [rad/s].
+    obstacle_gap, obstacle_bearing : (robots,) the nearest obstacle from each
+        robot's scan (eq. 6's gap to the footprint [m], ``inf`` none, and its
+        angle from the heading [rad]), with ``[sensing] obstacles = "lidar"``;
+        None: use the map (``ControlSetup.geometry``).
+    neighbours, neighbour_velocity : (robots, 3), (robots, 2) the robots'
+        poses [m, rad] and velocities [m/s] as the others last received them,
+        with ``[sensing] neighbours = "comms"``; None: ``pose`` is what they know
+        of each other too.
+
+    A controller that reads the optional fields lists them in its class
+    attribute ``perception`` (``"lidar"``, ``"comms"``); a scenario that asks for
+    one a controller does not read is refused.
     """
 
     k: int
     t: float
     pose: np.ndarray
     wheels: np.ndarray
+    obstacle_gap: np.ndarray | None = None
+    obstacle_bearing: np.ndarray | None = None
+    neighbours: np.ndarray | None = None
+    neighbour_velocity: np.ndarray | None = None
 
 
 @dataclass

@@ -45,6 +45,7 @@ from formation_mj.control.interface import Observation, RobotMetric, Signal
 from formation_mj.scenario import Scenario
 from formation_mj.scenario.sensing_schema import latency_steps, period_steps
 from formation_mj.sensing.ekf import PoseEKF
+from formation_mj.sensing.lidar import Scanner, nearest_obstacle_return
 from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, odometry_inputs
 from formation_mj.world.geometry import FleetGeometry, wrap_angle
 
@@ -59,6 +60,11 @@ POSE_SIGNALS: tuple[Signal, ...] = (
            "estimation error"),
     Signal("fix_age", "s", "age of the newest pose fix the pose rests on (0: the truth)",
            "estimation error"),
+)
+#: The scan's nearest obstacle, as the OAC gets it.
+LIDAR_SIGNALS: tuple[Signal, ...] = (
+    Signal("scan_gap", "m", "gap to the nearest obstacle return of the robot's scan (eq. 6; "
+           "nan: none in range)", "perception"),
 )
 POSE_METRICS: tuple[RobotMetric, ...] = (
     RobotMetric("rms_pose_error_m", "pose_error", "rms", "m",
@@ -81,14 +87,19 @@ def sees_truth(sc: Scenario) -> bool:
 def active(sc: Scenario) -> bool:
     """Whether ``sc`` needs the sensing layer at all."""
     return (not sees_truth(sc) or sc.actuation.latency_s > 0.0
-            or sc.noise.wheel_speed_std > 0.0)
+            or sc.noise.wheel_speed_std > 0.0 or sc.sensing.obstacles != "map"
+            or sc.sensing.neighbours != "truth")
 
 
 def declared(sc: Scenario) -> tuple[tuple[Signal, ...], tuple[RobotMetric, ...]]:
     """The signals and metrics the layer adds to a run of ``sc`` (none for the ideal one)."""
-    if sees_truth(sc):
-        return (), ()
-    return POSE_SIGNALS, POSE_METRICS
+    signals: tuple[Signal, ...] = ()
+    metrics: tuple[RobotMetric, ...] = ()
+    if not sees_truth(sc):
+        signals, metrics = POSE_SIGNALS, POSE_METRICS
+    if sc.sensing.obstacles == "lidar":
+        signals = (*signals, *LIDAR_SIGNALS)
+    return signals, metrics
 
 
 class Sensing:
@@ -101,10 +112,15 @@ class Sensing:
     start : (n, 3) the true start poses.
     noise_rng : the run's noise stream (pose fixes, actuation error).
     sensor_rng : the stream of the gyro.
+    lidar_rng : the stream of the scanner's noise and dropouts.
     """
 
+    #: Scans kept for review (``scans``), one every this many seconds.
+    SCAN_PERIOD_S = 0.1
+
     def __init__(self, sc: Scenario, geometry: FleetGeometry, start: np.ndarray,
-                 noise_rng: np.random.Generator, sensor_rng: np.random.Generator) -> None:
+                 noise_rng: np.random.Generator, sensor_rng: np.random.Generator,
+                 lidar_rng: np.random.Generator | None = None) -> None:
         self._sc = sc
         cfg = sc.sensing
         h = sc.control.control_period
@@ -131,7 +147,16 @@ class Sensing:
             q = np.array([cfg.ekf.q_xy, cfg.ekf.q_xy, cfg.ekf.q_phi])
             self._ekf = PoseEKF(self._seen, np.diag([1e-6, 1e-6, 1e-4]), q,
                                 buffer_steps=self._fixes.latency_steps + 2)
-        self.dropped_fixes = 0
+        self._footprint = np.ascontiguousarray(geometry.footprint_radius, dtype=float)
+        self._scanner: Scanner | None = None
+        if cfg.obstacles == "lidar":
+            li = cfg.lidar
+            self._scanner = Scanner(geometry, li.rays, li.range_m, li.std_m, li.dropout)
+            self._lidar_rng = lidar_rng
+            self._gap, self._bearing = np.empty(n), np.empty(n)
+            self._scan_every = max(1, round(self.SCAN_PERIOD_S / h))
+        #: (step, ranges (n, R) float32) of the scans kept for review.
+        self.scans: list[tuple[int, np.ndarray]] = []
 
     def reset(self, plant: Any) -> None:
         """Start the odometry from the plant's sensors (the EKF needs them)."""
@@ -147,6 +172,7 @@ class Sensing:
         the layer's rows (:data:`POSE_SIGNALS`); ``truth`` (n, 3) the true poses."""
         if self._truth_only:
             obs.pose = truth
+            self._perceive(k, truth, truth, obs, signals, 0)
             return
         fixes = self._fixes
         fixes.sample(k, truth, self._noise_rng)
@@ -174,6 +200,22 @@ class Sensing:
         signals[3] = np.hypot(self._seen[:, 0] - truth[:, 0], self._seen[:, 1] - truth[:, 1])
         signals[4] = wrap_angle(self._seen[:, 2] - truth[:, 2])
         signals[5] = (k - self._fix_stamp) * self._h
+        self._perceive(k, truth, self._seen, obs, signals, len(POSE_SIGNALS))
+
+    def _perceive(self, k: int, truth: np.ndarray, seen: np.ndarray, obs: Observation,
+                  signals: np.ndarray, row: int) -> None:
+        """The scan's nearest obstacle (``[sensing] obstacles = "lidar"``) into ``obs``."""
+        scanner = self._scanner
+        if scanner is None:
+            return
+        ranges = scanner.scan(truth, self._lidar_rng)
+        li = self._sc.sensing.lidar
+        nearest_obstacle_return(ranges, scanner.angles, seen, seen, self._footprint,
+                                li.margin_m, li.range_m, self._gap, self._bearing)
+        obs.obstacle_gap, obs.obstacle_bearing = self._gap, self._bearing
+        signals[row] = np.where(np.isfinite(self._gap), self._gap, np.nan)
+        if k % self._scan_every == 0:
+            self.scans.append((k, ranges.astype(np.float32)))
 
     def actuate(self, cmd: np.ndarray) -> np.ndarray:
         """The command the plant gets now: ``cmd`` after the actuation latency, with the

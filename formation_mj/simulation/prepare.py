@@ -136,6 +136,17 @@ def _safety_filter(sc: Scenario, controller: type) -> type | None:
     return cls
 
 
+def _check_perception(sc: Scenario, controller: type) -> None:
+    """A controller must read what the scenario's perception gives it."""
+    reads = tuple(getattr(controller, "perception", ()))
+    for key, value, needs in (("sensing.obstacles", sc.sensing.obstacles, "lidar"),
+                              ("sensing.neighbours", sc.sensing.neighbours, "comms")):
+        if value == needs and needs not in reads:
+            raise Invalid(key, f"controller {sc.control.controller!r} does not read "
+                          f"{needs!r} perception (it reads: {', '.join(reads) or 'none'}); "
+                          f"use {'map' if needs == 'lidar' else 'truth'} with it")
+
+
 def prepare(sc: Scenario) -> Prepared:
     """Compile the scene, check the starts and the goal, plan the leader's path.
 
@@ -148,6 +159,7 @@ def prepare(sc: Scenario) -> Prepared:
     """
     try:
         controller = load(sc.control.controller)
+        _check_perception(sc, controller)
         safety = _safety_filter(sc, controller)
     except Invalid as bad:
         raise ScenarioError(sc.source, bad.key, bad.problem) from None

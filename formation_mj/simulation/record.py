@@ -67,6 +67,7 @@ class Record:
         filter's step calls [s] (timing only: not part of a run's result).
     safety : the safety filter's run summary (its ``summary()``), None without one.
     sensing : the sensing layer's run summary, None without one.
+    scans : (step, ranges (robots, rays) [m]) of the scans kept for review.
     """
 
     t: np.ndarray
@@ -86,6 +87,7 @@ class Record:
     safety_s: float = 0.0
     safety: dict[str, Any] | None = None
     sensing: dict[str, Any] | None = None
+    scans: list[tuple[int, np.ndarray]] = field(default_factory=list)
 
     @classmethod
     def allocate(cls, steps: int, robots: int, signal_names: tuple[str, ...] = (),

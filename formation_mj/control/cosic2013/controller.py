@@ -31,6 +31,7 @@ from formation_mj.control.cosic2013.step import (
     KpSchedule,
     LeaderReference,
     Output,
+    Perceived,
     State,
     step_plain,
 )
@@ -62,6 +63,10 @@ class Cosic2013:
     )
     #: Keys of ``[control]`` that are older names of this controller's own keys
     #: (``[control] preset`` is ``[control.cosic2013] preset``, ...).
+    #: What it can take from perception instead of the truth or the map
+    #: (:class:`~formation_mj.control.interface.Observation`): the OAC's
+    #: obstacle from a scan, the neighbours and the leader from the radio.
+    perception: ClassVar[tuple[str, ...]] = ("lidar", "comms")
     control_aliases: ClassVar[tuple[str, ...]] = (
         "preset", "saturation", "heading_ts", "footprint", "derivative", "derivative_tau",
         "leader", "followers")
@@ -131,6 +136,7 @@ class Cosic2013:
                             np.zeros((nf + 1, 2)), np.empty((7, n)), np.zeros((n, 2)),
                             np.zeros((n, 2)))
         self._h = h
+        self._perceived = Perceived(np.zeros(1, dtype=np.int64), np.zeros(n), np.zeros(n))
         self._args: tuple | None = None
         self._out_of: StepOutput | None = None
 
@@ -141,7 +147,12 @@ class Cosic2013:
             self._args = plain(Bundles(
                 self._lead, self._path.state, self._switch_tables, self._obstacles,
                 self._fuzzy, self._gains, self._kp_schedule, self._policy, self._state,
-                Output(out.cmd, out.saturated, out.reference, out.signals, out.mode)))
+                Output(out.cmd, out.saturated, out.reference, out.signals, out.mode),
+                self._perceived))
+        if obs.obstacle_gap is not None:  # the OAC's obstacle from the scan
+            self._perceived.use[0] = 1
+            np.copyto(self._perceived.gap, obs.obstacle_gap)
+            np.copyto(self._perceived.bearing, obs.obstacle_bearing)
         if step_plain(obs.k, self._h, obs.pose, self._args):
             return self._switch.mode
         return None

@@ -151,6 +151,21 @@ class State(NamedTuple):
     v_ref: np.ndarray
 
 
+class Perceived(NamedTuple):
+    """The OAC's nearest obstacle from perception instead of the map (``[sensing]``).
+
+    Attributes
+    ----------
+    use : (1,) 1: take ``gap``, ``bearing`` (eq. 6's d_TO [m] and angle [rad]) as
+        given; 0: the nearest obstacle of the map (grid index).
+    gap, bearing : (n,) written by the controller each step from the observation.
+    """
+
+    use: np.ndarray
+    gap: np.ndarray
+    bearing: np.ndarray
+
+
 class Output(NamedTuple):
     """The arrays of a :class:`~formation_mj.control.interface.StepOutput`."""
 
@@ -174,6 +189,7 @@ class Bundles(NamedTuple):
     policy: int
     state: State
     out: Output
+    perceived: Perceived
 
 
 @njit(cache=True)
@@ -188,13 +204,15 @@ def step_plain(k: int, h: float, meas: np.ndarray, b: tuple) -> bool:
     return control_step(k, h, meas, LeaderReference(*b[0]), PathState(*b[1]),
                         switch_tables(b[2]), GridTables(*b[3]),
                         Fuzzy(MamdaniTables(*f[0]), MamdaniTables(*f[1]), MamdaniTables(*f[2])),
-                        Gains(*b[5]), KpSchedule(*b[6]), b[7], State(*b[8]), Output(*b[9]))
+                        Gains(*b[5]), KpSchedule(*b[6]), b[7], State(*b[8]), Output(*b[9]),
+                        Perceived(*b[10]))
 
 
 @njit(cache=True)
 def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path: PathState,
                  switch: SwitchTables, obstacles: GridTables, fuzzy: Fuzzy, gains: Gains,
-                 kp_schedule: KpSchedule, policy: int, state: State, out: Output) -> bool:
+                 kp_schedule: KpSchedule, policy: int, state: State, out: Output,
+                 perceived: Perceived) -> bool:
     """Advance every controller by one control period and write ``out``.
 
     Parameters
@@ -211,6 +229,7 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
     out : this step's wheel commands (n, 2) [rad/s] after saturation, the
         saturated flags, references (n, 3), the signals (:data:`SIGNALS`
         rows) and the mode (0 formation, 1 ramp, 2 convoy).
+    perceived : the nearest obstacle from perception, if ``perceived.use``.
 
     Returns
     -------
@@ -226,8 +245,12 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
     s_now = path.s[path.count[0] - 1]
     # Eq. (6).
     to_gap, to_bearing = scratch[0], scratch[1]
-    to_index = np.empty(n, np.int64)
-    nearest_obstacles_into(meas, fp, obstacles, to_gap, to_bearing, to_index)
+    if perceived.use[0] == 1:  # from the scan ([sensing] obstacles = "lidar")
+        for i in range(n):
+            to_gap[i], to_bearing[i] = perceived.gap[i], perceived.bearing[i]
+    else:
+        to_index = np.empty(n, np.int64)
+        nearest_obstacles_into(meas, fp, obstacles, to_gap, to_bearing, to_index)
     # References: the leader's from the plan, the followers' from eq. (2).
     p_now, q_now = scratch[2, :nf], scratch[3, :nf]
     switched = switch_update(meas[0, 0], meas[0, 1], meas[0, 2], s_now, lead.sigma[k],
