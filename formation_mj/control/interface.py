@@ -191,10 +191,13 @@ class Observation:
         robot's scan (eq. 6's gap to the footprint [m], ``inf`` none, and its
         angle from the heading [rad]), with ``[sensing] obstacles = "lidar"``;
         None: use the map (``ControlSetup.geometry``).
-    neighbours, neighbour_velocity : (robots, 3), (robots, 2) the robots'
-        poses [m, rad] and velocities [m/s] as the others last received them,
-        with ``[sensing] neighbours = "comms"``; None: ``pose`` is what they know
-        of each other too.
+    neighbours, neighbour_velocity, neighbour_stamp : (robots, 3), (robots, 2),
+        (robots,) each robot's last state received over the radio — pose
+        x, y [m], φ [rad], velocity [m/s] and the control step it was taken at
+        — with ``[sensing] neighbours = "comms"`` (one broadcast medium: every
+        receiver holds the same); None: ``pose`` is what the robots know of
+        each other too. Before a robot's first message arrives, its start
+        state (taken at step 0, at rest).
 
     A controller that reads the optional fields lists them in its class
     attribute ``perception`` (``"lidar"``, ``"comms"``); a scenario that asks for
@@ -209,6 +212,7 @@ class Observation:
     obstacle_bearing: np.ndarray | None = None
     neighbours: np.ndarray | None = None
     neighbour_velocity: np.ndarray | None = None
+    neighbour_stamp: np.ndarray | None = None
 
 
 @dataclass

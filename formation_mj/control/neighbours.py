@@ -79,20 +79,35 @@ def nearest_robots_into(pose: np.ndarray, velocity: np.ndarray, footprint: np.nd
     Up to ``brute_limit`` robots every pair is checked; above, the robots are
     bucketed into a grid every call (O(n), :func:`~formation_mj.world.geometry.nearest_by_gap`).
     """
-    n = pose.shape[0]
+    nearest_robots_seen_into(pose, velocity, pose, velocity, footprint, gap, bearing, index,
+                             closing, brute_limit)
+
+
+@njit(cache=True)
+def nearest_robots_seen_into(own: np.ndarray, own_velocity: np.ndarray, others: np.ndarray,
+                             others_velocity: np.ndarray, footprint: np.ndarray,
+                             gap: np.ndarray, bearing: np.ndarray, index: np.ndarray,
+                             closing: np.ndarray, brute_limit: int = 32) -> None:
+    """Eq. (7) when each robot knows itself by ``own`` (n, 3), ``own_velocity`` (n, 2)
+    [m, rad, m/s] and the others by ``others``, ``others_velocity`` (what it received
+    of them; row i, robot i's own broadcast state, is not used by robot i).
+
+    With ``others is own`` this is :func:`nearest_robots_into`, bit for bit.
+    """
+    n = own.shape[0]
     if n < 2:
         gap[:], bearing[:], index[:], closing[:] = np.inf, 0.0, -1, 0.0
         return
-    x, y = pose[:, 0].copy(), pose[:, 1].copy()
+    x, y = others[:, 0].copy(), others[:, 1].copy()
     tables = grid_tables(x, y, footprint, n <= brute_limit, 0.0)
     for i in range(n):
-        g, j = nearest_by_gap(tables, x[i], y[i], i, footprint[i])
-        dx, dy = x[j] - x[i], y[j] - y[i]
+        g, j = nearest_by_gap(tables, own[i, 0], own[i, 1], i, footprint[i])
+        dx, dy = x[j] - own[i, 0], y[j] - own[i, 1]
         dn = max(np.hypot(dx, dy), 1e-12)
         gap[i], index[i] = g, j
-        closing[i] = -(dx * (velocity[j, 0] - velocity[i, 0])
-                       + dy * (velocity[j, 1] - velocity[i, 1])) / dn
-        bearing[i] = wrap1(np.arctan2(dy, dx) - pose[i, 2])
+        closing[i] = -(dx * (others_velocity[j, 0] - own_velocity[i, 0])
+                       + dy * (others_velocity[j, 1] - own_velocity[i, 1])) / dn
+        bearing[i] = wrap1(np.arctan2(dy, dx) - own[i, 2])
 
 
 def nearest_obstacle(pose: np.ndarray, footprint: np.ndarray, centres: np.ndarray,

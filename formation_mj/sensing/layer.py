@@ -12,6 +12,10 @@ Between the plant and the controllers (docs/sensing.md). Each control step,
   :meth:`formation_mj.world.plants.Plant.wheel_angles`) and corrected by the
   fixes as they arrive, latency replayed exactly;
 * **wheels** — the actual wheel speeds (the truth);
+* **obstacles** — with ``obstacles = "lidar"`` the nearest obstacle return of
+  each robot's scan (:mod:`formation_mj.sensing.lidar`) instead of the map;
+* **neighbours** — with ``neighbours = "comms"`` the states the robots
+  broadcast over the radio (:mod:`formation_mj.sensing.comms`), as received;
 
 and :meth:`Sensing.actuate` delays the commands by ``[actuation] latency_s``
 (the robots hold still until the first command arrives) and adds the older
@@ -21,13 +25,15 @@ What the layer adds to the record is declared like a controller's signals
 (:func:`declared`): the pose the controllers saw (``seen_x``, ``seen_y``,
 ``seen_phi``), its error against the truth (``pose_error`` [m],
 ``heading_error`` [rad]) and the age of the newest fix it rests on
-(``fix_age`` [s]); the metrics reduce them per robot (RMS and largest
-estimation error). Runs without any of these keys get no layer at all: the
+(``fix_age`` [s]), the scan's obstacle gap (``scan_gap`` [m]) and the age of
+each robot's state as the others hold it (``state_age`` [s]); the metrics
+reduce them per robot (RMS and largest estimation error, mean and largest
+state age). Runs without any of these keys get no layer at all: the
 controllers see the truth, as before.
 
 Random draws: the pose fixes and the actuation error from the run's noise
 stream (as the older ``[noise]`` did, so those runs are unchanged), the
-gyro from a stream of its own.
+gyro, the scanner and the radio each from a stream of its own.
 
 On the MuJoCo plant the encoders and the gyro are MuJoCo sensors, computed
 before the last physics step of a period: their readings, and the EKF's
@@ -44,6 +50,7 @@ import numpy as np
 from formation_mj.control.interface import Observation, RobotMetric, Signal
 from formation_mj.scenario import Scenario
 from formation_mj.scenario.sensing_schema import latency_steps, period_steps
+from formation_mj.sensing.comms import Radio, wheel_velocity
 from formation_mj.sensing.ekf import PoseEKF
 from formation_mj.sensing.lidar import Scanner, nearest_obstacle_return
 from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, odometry_inputs
@@ -65,6 +72,18 @@ POSE_SIGNALS: tuple[Signal, ...] = (
 LIDAR_SIGNALS: tuple[Signal, ...] = (
     Signal("scan_gap", "m", "gap to the nearest obstacle return of the robot's scan (eq. 6; "
            "nan: none in range)", "perception"),
+)
+#: The radio's: how old each robot's state is where the others hold it.
+COMMS_SIGNALS: tuple[Signal, ...] = (
+    Signal("state_age", "s", "age of this robot's state as the others hold it (radio)",
+           "communication"),
+)
+COMMS_METRICS: tuple[RobotMetric, ...] = (
+    RobotMetric("mean_state_age_s", "state_age", "mean", "s",
+                "mean age of this robot's state as the others held it"),
+    RobotMetric("max_state_age_s", "state_age", "max", "s",
+                "largest age of this robot's state as the others held it",
+                expect_key="max_state_age_s"),
 )
 POSE_METRICS: tuple[RobotMetric, ...] = (
     RobotMetric("rms_pose_error_m", "pose_error", "rms", "m",
@@ -99,6 +118,8 @@ def declared(sc: Scenario) -> tuple[tuple[Signal, ...], tuple[RobotMetric, ...]]
         signals, metrics = POSE_SIGNALS, POSE_METRICS
     if sc.sensing.obstacles == "lidar":
         signals = (*signals, *LIDAR_SIGNALS)
+    if sc.sensing.neighbours == "comms":
+        signals, metrics = (*signals, *COMMS_SIGNALS), (*metrics, *COMMS_METRICS)
     return signals, metrics
 
 
@@ -113,6 +134,7 @@ class Sensing:
     noise_rng : the run's noise stream (pose fixes, actuation error).
     sensor_rng : the stream of the gyro.
     lidar_rng : the stream of the scanner's noise and dropouts.
+    comms_rng : the stream of the radio's losses.
     """
 
     #: Scans kept for review (``scans``), one every this many seconds.
@@ -120,7 +142,8 @@ class Sensing:
 
     def __init__(self, sc: Scenario, geometry: FleetGeometry, start: np.ndarray,
                  noise_rng: np.random.Generator, sensor_rng: np.random.Generator,
-                 lidar_rng: np.random.Generator | None = None) -> None:
+                 lidar_rng: np.random.Generator | None = None,
+                 comms_rng: np.random.Generator | None = None) -> None:
         self._sc = sc
         cfg = sc.sensing
         h = sc.control.control_period
@@ -157,6 +180,15 @@ class Sensing:
             self._scan_every = max(1, round(self.SCAN_PERIOD_S / h))
         #: (step, ranges (n, R) float32) of the scans kept for review.
         self.scans: list[tuple[int, np.ndarray]] = []
+        self._radio: Radio | None = None
+        if cfg.neighbours == "comms":
+            c = sc.comms
+            self._radio = Radio(self._seen, period_steps(c.rate_hz, h, "comms.rate_hz"),
+                                latency_steps(c.latency_s, h, "comms.latency_s"), c.loss,
+                                comms_rng)
+        self._rows = (len(POSE_SIGNALS) if not self._truth_only else 0,
+                      (len(POSE_SIGNALS) if not self._truth_only else 0)
+                      + (len(LIDAR_SIGNALS) if self._scanner is not None else 0))
 
     def reset(self, plant: Any) -> None:
         """Start the odometry from the plant's sensors (the EKF needs them)."""
@@ -172,7 +204,7 @@ class Sensing:
         the layer's rows (:data:`POSE_SIGNALS`); ``truth`` (n, 3) the true poses."""
         if self._truth_only:
             obs.pose = truth
-            self._perceive(k, truth, truth, obs, signals, 0)
+            self._perceive(k, truth, truth, obs, signals)
             return
         fixes = self._fixes
         fixes.sample(k, truth, self._noise_rng)
@@ -200,22 +232,37 @@ class Sensing:
         signals[3] = np.hypot(self._seen[:, 0] - truth[:, 0], self._seen[:, 1] - truth[:, 1])
         signals[4] = wrap_angle(self._seen[:, 2] - truth[:, 2])
         signals[5] = (k - self._fix_stamp) * self._h
-        self._perceive(k, truth, self._seen, obs, signals, len(POSE_SIGNALS))
+        self._perceive(k, truth, self._seen, obs, signals)
 
     def _perceive(self, k: int, truth: np.ndarray, seen: np.ndarray, obs: Observation,
-                  signals: np.ndarray, row: int) -> None:
-        """The scan's nearest obstacle (``[sensing] obstacles = "lidar"``) into ``obs``."""
+                  signals: np.ndarray) -> None:
+        """The radio's neighbours (``neighbours = "comms"``) and the scan's nearest
+        obstacle (``obstacles = "lidar"``) into ``obs``."""
+        shared = seen
+        radio = self._radio
+        if radio is not None:
+            radio.broadcast(k, seen, wheel_velocity(seen, obs.wheels, self._r))
+            radio.deliver(k)
+            obs.neighbours, obs.neighbour_velocity = radio.pose, radio.velocity
+            obs.neighbour_stamp = radio.stamp
+            signals[self._rows[1]] = radio.age_s(k, self._h)
+            shared = radio.pose
         scanner = self._scanner
         if scanner is None:
             return
         ranges = scanner.scan(truth, self._lidar_rng)
         li = self._sc.sensing.lidar
-        nearest_obstacle_return(ranges, scanner.angles, seen, seen, self._footprint,
+        nearest_obstacle_return(ranges, scanner.angles, seen, shared, self._footprint,
                                 li.margin_m, li.range_m, self._gap, self._bearing)
         obs.obstacle_gap, obs.obstacle_bearing = self._gap, self._bearing
-        signals[row] = np.where(np.isfinite(self._gap), self._gap, np.nan)
+        signals[self._rows[0]] = np.where(np.isfinite(self._gap), self._gap, np.nan)
         if k % self._scan_every == 0:
             self.scans.append((k, ranges.astype(np.float32)))
+
+    @property
+    def drops(self) -> list[tuple[int, np.ndarray]]:
+        """The radio's lost broadcasts: (step, senders) (none without the radio)."""
+        return [] if self._radio is None else self._radio.drops
 
     def actuate(self, cmd: np.ndarray) -> np.ndarray:
         """The command the plant gets now: ``cmd`` after the actuation latency, with the
@@ -237,4 +284,7 @@ class Sensing:
         }
         if self._ekf is not None:
             out["pose_fixes_dropped"] = int(self._ekf.dropped.sum())
+        if self._radio is not None:
+            out["messages_sent"] = self._radio.sent
+            out["messages_lost"] = self._radio.lost
         return out

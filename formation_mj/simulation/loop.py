@@ -135,7 +135,7 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
     sensing = None
     if sensing_active(sc):
         rngs = streams(sc.seed)
-        sensing = Sensing(sc, g, pose, rngs[1], rngs[3], rngs[4])
+        sensing = Sensing(sc, g, pose, rngs[1], rngs[3], rngs[4], rngs[5])
         sensing.reset(plant)
     # The recorded formation slots follow the leader's true path.
     truth_path = plain(LeaderPath(pose[0], capacity=steps + 1).state)
@@ -209,6 +209,7 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
         if sensing is not None:
             rec.sensing = sensing.summary()
             rec.scans = sensing.scans
+            rec.drops = sensing.drops
         for obs_ in observers:
             obs_.close(rec)
     if progress is not None:

@@ -68,6 +68,7 @@ class Record:
     safety : the safety filter's run summary (its ``summary()``), None without one.
     sensing : the sensing layer's run summary, None without one.
     scans : (step, ranges (robots, rays) [m]) of the scans kept for review.
+    drops : (step, indices of the robots whose broadcast was lost) per lossy broadcast.
     """
 
     t: np.ndarray
@@ -88,6 +89,7 @@ class Record:
     safety: dict[str, Any] | None = None
     sensing: dict[str, Any] | None = None
     scans: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    drops: list[tuple[int, np.ndarray]] = field(default_factory=list)
 
     @classmethod
     def allocate(cls, steps: int, robots: int, signal_names: tuple[str, ...] = (),

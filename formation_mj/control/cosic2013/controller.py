@@ -136,7 +136,9 @@ class Cosic2013:
                             np.zeros((nf + 1, 2)), np.empty((7, n)), np.zeros((n, 2)),
                             np.zeros((n, 2)))
         self._h = h
-        self._perceived = Perceived(np.zeros(1, dtype=np.int64), np.zeros(n), np.zeros(n))
+        self._perceived = Perceived(np.zeros(2, dtype=np.int64), np.zeros(n), np.zeros(n),
+                                    start.copy(), np.zeros((n, 2)), np.zeros(5))
+        self._leader_stamp = 0  # the start pose: the path's first sample
         self._args: tuple | None = None
         self._out_of: StepOutput | None = None
 
@@ -153,6 +155,25 @@ class Cosic2013:
             self._perceived.use[0] = 1
             np.copyto(self._perceived.gap, obs.obstacle_gap)
             np.copyto(self._perceived.bearing, obs.obstacle_bearing)
+        if obs.neighbours is not None:
+            self._received(obs)
         if step_plain(obs.k, self._h, obs.pose, self._args):
             return self._switch.mode
         return None
+
+    def _received(self, obs: Observation) -> None:
+        """The others' states from the radio: extrapolated at their received velocity
+        over their age (the VAC, eq. 7); the leader's as it arrived (eq. 2's path),
+        with its advance since (v along its heading times the age)."""
+        pc = self._perceived
+        pc.use[1] = 1
+        age = (obs.k - obs.neighbour_stamp) * self._h
+        vel = obs.neighbour_velocity
+        pc.others[:, :2] = obs.neighbours[:, :2] + vel * age[:, None]
+        pc.others[:, 2] = obs.neighbours[:, 2]
+        pc.others_velocity[:] = vel
+        x, y, phi = obs.neighbours[0]
+        stamp = int(obs.neighbour_stamp[0])
+        forward = vel[0, 0] * np.cos(phi) + vel[0, 1] * np.sin(phi)
+        pc.leader[:] = (float(stamp != self._leader_stamp), x, y, phi, forward * age[0])
+        self._leader_stamp = stamp

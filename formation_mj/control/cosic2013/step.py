@@ -36,7 +36,11 @@ from formation_mj.control.cosic2013.combined import cc_weights_one, combine_one,
 from formation_mj.control.cosic2013.fuzzy import MamdaniTables, mamdani_one
 from formation_mj.control.cosic2013.ttc import integrate_one, scheduled_kp_one, ttc_one
 from formation_mj.control.interface import Signal
-from formation_mj.control.neighbours import nearest_obstacles_into, nearest_robots_into
+from formation_mj.control.neighbours import (
+    nearest_obstacles_into,
+    nearest_robots_into,
+    nearest_robots_seen_into,
+)
 from formation_mj.control.references import PathState, path_append_state, slot_pose_state
 from formation_mj.control.switching import SwitchTables, blend, switch_tables, switch_update
 from formation_mj.world.geometry import GridTables
@@ -152,18 +156,27 @@ class State(NamedTuple):
 
 
 class Perceived(NamedTuple):
-    """The OAC's nearest obstacle from perception instead of the map (``[sensing]``).
+    """What perception gives the controllers instead of the truth or the map (``[sensing]``).
 
     Attributes
     ----------
-    use : (1,) 1: take ``gap``, ``bearing`` (eq. 6's d_TO [m] and angle [rad]) as
-        given; 0: the nearest obstacle of the map (grid index).
-    gap, bearing : (n,) written by the controller each step from the observation.
+    use : (2,) [obstacles from the scan, neighbours from the radio], 1 or 0.
+    gap, bearing : (n,) eq. (6)'s d_TO [m] and angle [rad] from the scan, if ``use[0]``.
+    others : (n, 3) the robots' poses x, y [m], φ [rad] as the others hold them
+        (received, extrapolated to now), if ``use[1]``.
+    others_velocity : (n, 2) their velocities [m/s] as received.
+    leader : (5,) [1 if a leader state arrived this step, its x, y [m], φ [rad],
+        the leader's advance since it was taken [m]], if ``use[1]``: eq. (2)'s
+        realised path is built from the received leader states, and its
+        current arc length is the last one's plus the advance.
     """
 
     use: np.ndarray
     gap: np.ndarray
     bearing: np.ndarray
+    others: np.ndarray
+    others_velocity: np.ndarray
+    leader: np.ndarray
 
 
 class Output(NamedTuple):
@@ -229,7 +242,8 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
     out : this step's wheel commands (n, 2) [rad/s] after saturation, the
         saturated flags, references (n, 3), the signals (:data:`SIGNALS`
         rows) and the mode (0 formation, 1 ramp, 2 convoy).
-    perceived : the nearest obstacle from perception, if ``perceived.use``.
+    perceived : the nearest obstacle and the neighbours from perception, where
+        ``perceived.use`` says so.
 
     Returns
     -------
@@ -241,8 +255,15 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
     e_int, kp, prev_meas, prev_ref, scratch = (state.e_int, state.kp, state.prev_meas,
                                                state.prev_ref, state.scratch)
     sig = out.signals
-    path_append_state(path, meas[0, 0], meas[0, 1], meas[0, 2])
-    s_now = path.s[path.count[0] - 1]
+    radio = perceived.use[1] == 1
+    if radio:  # eq. (2) from the leader states received ([sensing] neighbours = "comms")
+        lm = perceived.leader
+        if lm[0] == 1.0:
+            path_append_state(path, lm[1], lm[2], lm[3])
+        s_now = path.s[path.count[0] - 1] + lm[4]
+    else:
+        path_append_state(path, meas[0, 0], meas[0, 1], meas[0, 2])
+        s_now = path.s[path.count[0] - 1]
     # Eq. (6).
     to_gap, to_bearing = scratch[0], scratch[1]
     if perceived.use[0] == 1:  # from the scan ([sensing] obstacles = "lidar")
@@ -285,7 +306,11 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
     prev_meas[:] = meas
     tv_gap, tv_bearing, tv_closing = scratch[4], scratch[5], scratch[6]
     tv_index = np.empty(n, np.int64)
-    nearest_robots_into(meas, vel, fp, tv_gap, tv_bearing, tv_index, tv_closing)
+    if radio:
+        nearest_robots_seen_into(meas, vel, perceived.others, perceived.others_velocity, fp,
+                                 tv_gap, tv_bearing, tv_index, tv_closing)
+    else:
+        nearest_robots_into(meas, vel, fp, tv_gap, tv_bearing, tv_index, tv_closing)
     for i in range(1, n):  # eq. (11)
         kp[i] = scheduled_kp_one(min(to_gap[i], tv_gap[i]), kp_schedule.kp_min,
                                  kp_schedule.kp_max, kp_schedule.d_c1, kp_schedule.d_c2)
