@@ -37,5 +37,13 @@ def test_quick_bench_writes_every_key(tmp_path, capsys):
     first = r["controllers"][0]
     assert first["controller"] == "cosic2013" and first["controller_us_per_step"] > 0
     assert first["over_bare"] == first["closed_loop_s"] / r["bare_physics_s"]
+    sensing = r["sensing"]
+    assert [(v["case"], v["scenario"]) for v in sensing] == [
+        ("ekf_comms", "paper"), ("ekf_comms", "N=10"), ("lidar180", "paper"),
+        ("lidar180", "N=10")]
+    for v in sensing:
+        assert v["ratio_spread"][0] <= v["ratio"] <= v["ratio_spread"][1]
+        assert v["sensing_us_per_step"] > 0 and v["target"] in (2.5, 3.5)
     out = capsys.readouterr().out
     assert "closed_loop_over_bare" in out and "controller cosic2013" in out
+    assert "sensing lidar180 paper" in out

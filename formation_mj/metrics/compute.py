@@ -38,8 +38,11 @@ Definitions (all per robot unless said otherwise):
   counts); None without. ``safety_infeasible_steps`` repeats its
   ``infeasible_steps`` at the top level; the filter's per-robot metrics are
   in ``robots`` like the controller's.
-- ``controller_us_per_step`` / ``safety_us_per_step`` (run): mean wall time
-  of the controller's and the filter's step calls [µs]; with
+- ``sensing`` (run): the sensing layer's summary (estimator, perception,
+  pose fixes taken, radio messages sent and lost), None without the layer.
+- ``controller_us_per_step`` / ``safety_us_per_step`` / ``sensing_us_per_step``
+  (run): mean wall time of the controller's, the filter's and the sensing
+  layer's step calls [µs]; with
   ``wall_time_s`` these are the timings (:data:`TIMING_KEYS`), which differ
   between reruns.
 - ``reached_goal`` / ``goal_time_s``: the first control step at which the
@@ -92,7 +95,8 @@ def config_json(config: Any) -> Any:
 
 #: The keys of ``metrics.json`` that are wall-clock timings: they differ between
 #: reruns of the same scenario and seed, and are left out when runs are compared.
-TIMING_KEYS: tuple[str, ...] = ("wall_time_s", "controller_us_per_step", "safety_us_per_step")
+TIMING_KEYS: tuple[str, ...] = ("wall_time_s", "controller_us_per_step", "safety_us_per_step",
+                                 "sensing_us_per_step")
 
 
 def _command_range(left: np.ndarray, right: np.ndarray) -> dict[str, float | None]:
@@ -383,4 +387,5 @@ def compute_metrics(prep: Prepared, rec: Record) -> dict[str, Any]:
                                     else r.safety.get("infeasible_steps")),
         "controller_us_per_step": _us(r.controller_s, r.steps),
         "safety_us_per_step": _us(r.safety_s, r.steps) if prep.safety is not None else None,
+        "sensing_us_per_step": _us(r.sensing_s, r.steps) if r.sensing is not None else None,
     }

@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
+from numba import njit
 
 
 class Radio:
@@ -93,5 +94,17 @@ class Radio:
 def wheel_velocity(pose: np.ndarray, wheels: np.ndarray, wheel_radius: np.ndarray
                    ) -> np.ndarray:
     """Planar velocity (n, 2) [m/s]: r/2 (ω_L + ω_R) along the heading φ (eq. 1)."""
-    v = 0.5 * wheel_radius * (wheels[:, 0] + wheels[:, 1])
-    return np.column_stack([v * np.cos(pose[:, 2]), v * np.sin(pose[:, 2])])
+    out = np.empty((pose.shape[0], 2))
+    wheel_velocity_into(np.asarray(pose, dtype=float), np.asarray(wheels, dtype=float),
+                        np.asarray(wheel_radius, dtype=float), out)
+    return out
+
+
+@njit(cache=True)
+def wheel_velocity_into(pose: np.ndarray, wheels: np.ndarray, r: np.ndarray,
+                        out: np.ndarray) -> None:
+    """:func:`wheel_velocity` into a preallocated ``out`` (n, 2)."""
+    for i in range(pose.shape[0]):
+        v = 0.5 * r[i] * (wheels[i, 0] + wheels[i, 1])
+        out[i, 0] = v * np.cos(pose[i, 2])
+        out[i, 1] = v * np.sin(pose[i, 2])

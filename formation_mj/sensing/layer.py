@@ -50,10 +50,10 @@ import numpy as np
 from formation_mj.control.interface import Observation, RobotMetric, Signal
 from formation_mj.scenario import Scenario
 from formation_mj.scenario.sensing_schema import latency_steps, period_steps
-from formation_mj.sensing.comms import Radio, wheel_velocity
+from formation_mj.sensing.comms import Radio, wheel_velocity_into
 from formation_mj.sensing.ekf import PoseEKF
 from formation_mj.sensing.lidar import Scanner, nearest_obstacle_return
-from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, odometry_inputs
+from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, odometry_into, pose_rows
 from formation_mj.world.geometry import FleetGeometry, wrap_angle
 
 #: The layer's signals about the pose the controllers saw.
@@ -163,6 +163,7 @@ class Sensing:
         delay = latency_steps(sc.actuation.latency_s, h, "actuation.latency_s")
         self._queue: deque[np.ndarray] = deque(np.zeros((n, 2)) for _ in range(delay))
         self._ekf: PoseEKF | None = None
+        self._u, self._var, self._velocity = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
         self._r = np.asarray(geometry.wheel_radius, dtype=float)
         if cfg.estimator == "ekf":
             self._encoders = Encoders(cfg.encoders.ticks_per_rev)
@@ -214,9 +215,9 @@ class Sensing:
             if k > 0:
                 enc = self._encoders.read(plant.wheel_angles())
                 rate = self._gyro.read(plant.yaw_rates(), self._sensor_rng)
-                u, var = odometry_inputs(self._enc, enc, self._rate, rate, self._r, self._h,
-                                         self._encoders.increment_variance,
-                                         self._gyro.noise_std)
+                u, var = self._u, self._var
+                odometry_into(self._enc, enc, self._rate, rate, self._r, self._h,
+                              self._encoders.increment_variance, self._gyro.noise_std, u, var)
                 self._enc, self._rate = enc, rate
                 ekf.predict(u, var)
             for fix in arrived:
@@ -228,10 +229,7 @@ class Sensing:
                 self._seen = fix.z
                 self._fix_stamp[:] = fix.stamp
         obs.pose = self._seen
-        signals[0], signals[1], signals[2] = self._seen[:, 0], self._seen[:, 1], self._seen[:, 2]
-        signals[3] = np.hypot(self._seen[:, 0] - truth[:, 0], self._seen[:, 1] - truth[:, 1])
-        signals[4] = wrap_angle(self._seen[:, 2] - truth[:, 2])
-        signals[5] = (k - self._fix_stamp) * self._h
+        pose_rows(self._seen, truth, self._fix_stamp, k, self._h, signals)
         self._perceive(k, truth, self._seen, obs, signals)
 
     def _perceive(self, k: int, truth: np.ndarray, seen: np.ndarray, obs: Observation,
@@ -241,7 +239,8 @@ class Sensing:
         shared = seen
         radio = self._radio
         if radio is not None:
-            radio.broadcast(k, seen, wheel_velocity(seen, obs.wheels, self._r))
+            wheel_velocity_into(seen, obs.wheels, self._r, self._velocity)
+            radio.broadcast(k, seen, self._velocity)
             radio.deliver(k)
             obs.neighbours, obs.neighbour_velocity = radio.pose, radio.velocity
             obs.neighbour_stamp = radio.stamp

@@ -23,8 +23,9 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from formation_mj.world.geometry import wrap_angle
+from formation_mj.world.geometry import wrap1
 
 
 class Encoders:
@@ -82,16 +83,44 @@ def odometry_inputs(enc_prev: np.ndarray, enc_now: np.ndarray, gyro_prev: np.nda
     h (ω_{k-1} + ω_k)/2 [rad] from the gyro (trapezoid over the step).
     Variances: r²/4 · 2 · var(Δθ) and h²·σ_g²/2.
     """
-    d = np.asarray(enc_now) - np.asarray(enc_prev)
-    r = np.asarray(wheel_radius, dtype=float)
-    n = d.shape[0]
-    u = np.empty((n, 2))
-    u[:, 0] = 0.5 * r * (d[:, 0] + d[:, 1])
-    u[:, 1] = 0.5 * h * (np.asarray(gyro_prev) + np.asarray(gyro_now))
-    var = np.empty((n, 2))
-    var[:, 0] = 0.25 * r * r * 2.0 * enc_increment_var
-    var[:, 1] = 0.5 * (h * gyro_std) ** 2
+    n = np.asarray(enc_now).shape[0]
+    u, var = np.empty((n, 2)), np.empty((n, 2))
+    odometry_into(np.asarray(enc_prev, dtype=float), np.asarray(enc_now, dtype=float),
+                  np.asarray(gyro_prev, dtype=float), np.asarray(gyro_now, dtype=float),
+                  np.asarray(wheel_radius, dtype=float), h, enc_increment_var, gyro_std, u,
+                  var)
     return u, var
+
+
+@njit(cache=True)
+def odometry_into(enc_prev: np.ndarray, enc_now: np.ndarray, gyro_prev: np.ndarray,
+                  gyro_now: np.ndarray, r: np.ndarray, h: float, enc_increment_var: float,
+                  gyro_std: float, u: np.ndarray, var: np.ndarray) -> None:
+    """:func:`odometry_inputs` into preallocated ``u``, ``var`` (n, 2)."""
+    for i in range(u.shape[0]):
+        u[i, 0] = 0.5 * r[i] * ((enc_now[i, 0] - enc_prev[i, 0])
+                                + (enc_now[i, 1] - enc_prev[i, 1]))
+        u[i, 1] = 0.5 * h * (gyro_prev[i] + gyro_now[i])
+        var[i, 0] = 0.25 * r[i] * r[i] * 2.0 * enc_increment_var
+        var[i, 1] = 0.5 * (h * gyro_std) ** 2
+
+
+@njit(cache=True)
+def _wrap_headings(z: np.ndarray) -> None:
+    for i in range(z.shape[0]):
+        z[i, 2] = wrap1(z[i, 2])
+
+
+@njit(cache=True)
+def pose_rows(seen: np.ndarray, truth: np.ndarray, stamp: np.ndarray, k: int, h: float,
+              rows: np.ndarray) -> None:
+    """The sensing layer's pose signals (6, n): the pose seen, its distance [m] and
+    wrapped heading error [rad] to the truth, the age of its newest fix [s]."""
+    for i in range(seen.shape[0]):
+        rows[0, i], rows[1, i], rows[2, i] = seen[i, 0], seen[i, 1], seen[i, 2]
+        rows[3, i] = np.hypot(seen[i, 0] - truth[i, 0], seen[i, 1] - truth[i, 1])
+        rows[4, i] = wrap1(seen[i, 2] - truth[i, 2])
+        rows[5, i] = (k - stamp[i]) * h
 
 
 @dataclass
@@ -125,6 +154,7 @@ class PoseFixes:
         self.period_steps = int(period_steps)
         self.latency_steps = int(latency_steps)
         self._std = np.array([position_std, position_std, heading_std if heading else 0.0])
+        self._noisy = bool(self._std.any())
         self._queue: deque[Fix] = deque()
         self._mask = np.full(n, 0b111 if heading else 0b011, dtype=np.int64)
         # A zero variance would make the EKF's update singular for an exact fix.
@@ -140,10 +170,11 @@ class PoseFixes:
         """Take a fix of the true poses (n, 3) at step k if one is due."""
         if k % self.period_steps:
             return
-        z = np.array(truth, dtype=float)
-        if self._std.any():
-            z = z + rng.standard_normal(z.shape) * self._std
-            z[:, 2] = wrap_angle(z[:, 2])
+        if self._noisy:
+            z = truth + rng.standard_normal(truth.shape) * self._std
+            _wrap_headings(z)
+        else:
+            z = np.array(truth, dtype=float)
         self._queue.append(Fix(k, z, self._mask, self._r))
         self.taken += 1
 

@@ -153,7 +153,9 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             if sensing is None:
                 obs.pose = pose
             else:
+                ts = time.perf_counter()
                 sensing.observe(k, pose, plant, obs, sensing_signals)
+                rec.sensing_s += time.perf_counter() - ts
             t0 = time.perf_counter()
             try:
                 event = controller.step(obs, out)

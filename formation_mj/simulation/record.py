@@ -63,8 +63,9 @@ class Record:
     steps : number of steps actually run.
     mode_switches : ``{"t", "to"}`` of every mode the controller switched to.
     contacts, final_pose, failure, wall_time_s : filled at the end of the run.
-    controller_s, safety_s : wall time spent in the controller's and the safety
-        filter's step calls [s] (timing only: not part of a run's result).
+    controller_s, safety_s, sensing_s : wall time spent in the controller's, the
+        safety filter's and the sensing layer's step calls [s] (timing only: not
+        part of a run's result).
     safety : the safety filter's run summary (its ``summary()``), None without one.
     sensing : the sensing layer's run summary, None without one.
     scans : (step, ranges (robots, rays) [m]) of the scans kept for review.
@@ -86,6 +87,7 @@ class Record:
     wall_time_s: float = 0.0
     controller_s: float = 0.0
     safety_s: float = 0.0
+    sensing_s: float = 0.0
     safety: dict[str, Any] | None = None
     sensing: dict[str, Any] | None = None
     scans: list[tuple[int, np.ndarray]] = field(default_factory=list)

@@ -38,6 +38,13 @@ Keys written by ``--json`` (see README "Performance"):
     (the ideal plant, where the QP runs on most steps) and on the N = 30
     case: ``filter_us_per_qp_step``, the filter's wall time per step that
     needed a QP.
+``sensing``
+    The sensing layer (:data:`SENSING_CASES`): ``ekf_comms`` (an EKF on 5 mm
+    pose fixes at 100 Hz, the radio at 20 Hz with 50 ms latency and 10 %
+    loss) and ``lidar180`` (the OAC on a 180-ray scan with 1 cm noise), each
+    on the paper scenario and the N = 3 and 100 scaling cases: ``ratio``
+    (closed loop over bare physics, its spread) and ``sensing_us_per_step``,
+    the layer's own wall time per control step.
 ``jit_warmup_s``
     The process's first (short) simulate, before any repetition: loading
     the numba-compiled kernels from their cache, or compiling them on a
@@ -117,9 +124,9 @@ class _TimedPlant:
         self.step_s += time.perf_counter() - t0
 
 
-def closed_loop(sc: Scenario) -> tuple[float, float, float, float]:
+def closed_loop(sc: Scenario) -> tuple[float, float, float, float, float]:
     """(seconds for simulate + metrics, of it in plant.step, of it in compute_metrics,
-    of it in the safety filter's calls)."""
+    of it in the safety filter's calls, of it in the sensing layer's)."""
     import dataclasses
 
     from formation_mj.simulation import prepare
@@ -129,7 +136,8 @@ def closed_loop(sc: Scenario) -> tuple[float, float, float, float]:
     timed = _TimedPlant(prep.plant)
     res = run(dataclasses.replace(prep, plant=timed))
     s = res.seconds
-    return s["simulate"] + s["metrics"], timed.step_s, s["metrics"], res.record.safety_s
+    return (s["simulate"] + s["metrics"], timed.step_s, s["metrics"], res.record.safety_s,
+            res.record.sensing_s)
 
 
 def with_sinks(sc: Scenario, out: Path) -> tuple[float, float]:
@@ -200,8 +208,8 @@ def fuzzy_numbers(n_inputs: int, batch: int, n_sk: int, seed: int = 0) -> dict[s
     }
 
 
-def scaling_scenario(n: int, duration: float, seed: int = 0,
-                     safety: str | None = None) -> Scenario:
+def scaling_scenario(n: int, duration: float, seed: int = 0, safety: str | None = None,
+                     overrides: dict[str, Any] | None = None) -> Scenario:
     """A leader and ``n - 1`` followers in a grid formation beside ``2n`` obstacles.
 
     The formation is ``ceil(sqrt(n-1))`` slots wide (0.8 m apart, as the
@@ -210,7 +218,8 @@ def scaling_scenario(n: int, duration: float, seed: int = 0,
     bands along both sides of the formation's corridor, so every robot's
     nearest-obstacle and neighbour queries are real work while the run stays
     a formation run (no pile-up that would make the physics, not the
-    controllers, the cost). ``safety`` names a safety filter to run.
+    controllers, the cost). ``safety`` names a safety filter to run;
+    ``overrides`` are ``--set``-style keys on top.
     """
     nf = n - 1
     width = max(1, math.ceil(math.sqrt(nf)))
@@ -241,7 +250,7 @@ def scaling_scenario(n: int, duration: float, seed: int = 0,
     }
     if safety is not None:
         raw["safety"] = {"filter": safety}
-    return parse_scenario(raw, f"<scaling {n}>")
+    return parse_scenario(raw, f"<scaling {n}>", overrides=overrides)
 
 
 def scaling(ns: tuple[int, ...], duration: float, reps: int) -> list[dict[str, Any]]:
@@ -379,6 +388,48 @@ def controllers(paper: Scenario, bare: float, reps: int) -> list[dict[str, Any]]
     return out
 
 
+#: The sensing cases of ``formation-mj bench`` and their targets (closed loop over bare).
+SENSING_CASES: dict[str, tuple[dict[str, Any], float]] = {
+    "ekf_comms": ({"sensing.estimator": "ekf", "sensing.pose.std_m": 0.005,
+                   "sensing.pose.rate_hz": 100, "sensing.neighbours": "comms",
+                   "comms.rate_hz": 20, "comms.latency_s": 0.05, "comms.loss": 0.1}, 2.5),
+    "lidar180": ({"sensing.obstacles": "lidar", "sensing.lidar.rays": 180,
+                  "sensing.lidar.std_m": 0.01}, 3.5),
+}
+
+
+def sensing_layers(paper: Scenario, ns: tuple[int, ...], duration: float,
+                   reps: int) -> list[dict[str, Any]]:
+    """The closed loop with the sensing layer of each :data:`SENSING_CASES` case.
+
+    The paper scenario (N = 3) and the scaling cases ``ns``, each ratio over
+    bare physics measured beside it; ``sensing_us_per_step`` is the layer's
+    own wall time per control step (pose fixes, encoders and gyro, the EKF,
+    the radio, the scan and its attribution).
+    """
+    import dataclasses
+
+    out = []
+    for case, (overrides, target) in SENSING_CASES.items():
+        cases = [("paper", parse_scenario_like(paper, overrides))]
+        cases += [(f"N={n}", scaling_scenario(n, duration, overrides=overrides)) for n in ns]
+        closed_loop(dataclasses.replace(cases[0][1], duration=0.5))  # kernels loaded
+        for label, sc in cases:
+            runs = [closed_loop(sc) for _ in range(reps)]
+            bares = [bare_seconds(sc) for _ in range(reps)]
+            ratios = [r[0] / b for r, b in zip(runs, bares, strict=True)]
+            layer = [r[4] / sc.n_steps * 1e6 for r in runs]
+            out.append({
+                "case": case, "scenario": label, "n_robots": len(sc.robot_names),
+                "sim_time_s": sc.duration, "target": target,
+                "closed_loop_s": statistics.median(r[0] for r in runs),
+                "ratio": statistics.median(ratios), "ratio_spread": _spread(ratios),
+                "sensing_us_per_step": statistics.median(layer),
+                "sensing_us_per_step_spread": _spread(layer),
+            })
+    return out
+
+
 def parse_scenario_like(sc: Scenario, overrides: dict[str, Any]) -> Scenario:
     """``sc`` read again from its file with ``overrides`` on top of its duration."""
     return load_scenario(sc.source, overrides={"duration": sc.duration, **overrides})
@@ -425,6 +476,8 @@ def run_bench(quick: bool) -> dict[str, Any]:
                                      reps=2 if quick else 3)
     if not quick:
         result["safety"]["solvers"] = solver_comparison(reps=3)
+    result["sensing"] = sensing_layers(paper, (10,) if quick else (100,),
+                                       duration=4.0 if quick else 20.0, reps=2 if quick else 3)
     result["peak_rss_mb"] = peak_rss_mb(10 if quick else 100, 5.0 if quick else 60.0)
     result["peak_rss_case"] = {"n_robots": 10 if quick else 100,
                                "sim_time_s": 5.0 if quick else 60.0}
@@ -483,6 +536,10 @@ def print_table(r: dict[str, Any]) -> None:
     for v in f.get("solvers", []):
         t.add_row(f"safety {f['filter']} {v['case']}: {v['solver']} us/QP step",
                   v.get("error") or f"{v['filter_us_per_qp_step']:.0f}", "")
+    for v in r.get("sensing", []):
+        t.add_row(f"sensing {v['case']} {v['scenario']}: ratio (spread), layer us/step",
+                  f"{v['ratio']:.2f} ({v['ratio_spread'][0]:.2f}-{v['ratio_spread'][1]:.2f}),"
+                  f" {v['sensing_us_per_step']:.0f}", f"<= {v['target']:g}")
     for c in r["controllers"]:
         if "error" in c:
             t.add_row(f"controller {c['controller']}", "error", c["error"][:40])

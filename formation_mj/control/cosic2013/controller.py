@@ -136,9 +136,11 @@ class Cosic2013:
                             np.zeros((nf + 1, 2)), np.empty((7, n)), np.zeros((n, 2)),
                             np.zeros((n, 2)))
         self._h = h
+        # The radio's states before any arrives: the start, taken at step 0 (the
+        # leader's start pose is the path's first sample).
         self._perceived = Perceived(np.zeros(2, dtype=np.int64), np.zeros(n), np.zeros(n),
-                                    start.copy(), np.zeros((n, 2)), np.zeros(5))
-        self._leader_stamp = 0  # the start pose: the path's first sample
+                                    start.copy(), np.zeros((n, 2)), np.zeros(n, np.int64),
+                                    start.copy(), np.zeros(1, np.int64))
         self._args: tuple | None = None
         self._out_of: StepOutput | None = None
 
@@ -162,18 +164,12 @@ class Cosic2013:
         return None
 
     def _received(self, obs: Observation) -> None:
-        """The others' states from the radio: extrapolated at their received velocity
-        over their age (the VAC, eq. 7); the leader's as it arrived (eq. 2's path),
-        with its advance since (v along its heading times the age)."""
+        """The radio's states, for the compiled step
+        (:func:`~formation_mj.control.cosic2013.step.received_leader`: the
+        neighbours extrapolated at their velocity, eq. (2)'s path from the
+        leader states received)."""
         pc = self._perceived
         pc.use[1] = 1
-        age = (obs.k - obs.neighbour_stamp) * self._h
-        vel = obs.neighbour_velocity
-        pc.others[:, :2] = obs.neighbours[:, :2] + vel * age[:, None]
-        pc.others[:, 2] = obs.neighbours[:, 2]
-        pc.others_velocity[:] = vel
-        x, y, phi = obs.neighbours[0]
-        stamp = int(obs.neighbour_stamp[0])
-        forward = vel[0, 0] * np.cos(phi) + vel[0, 1] * np.sin(phi)
-        pc.leader[:] = (float(stamp != self._leader_stamp), x, y, phi, forward * age[0])
-        self._leader_stamp = stamp
+        np.copyto(pc.received, obs.neighbours)
+        np.copyto(pc.received_velocity, obs.neighbour_velocity)
+        np.copyto(pc.received_stamp, obs.neighbour_stamp)

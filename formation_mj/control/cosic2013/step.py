@@ -162,21 +162,21 @@ class Perceived(NamedTuple):
     ----------
     use : (2,) [obstacles from the scan, neighbours from the radio], 1 or 0.
     gap, bearing : (n,) eq. (6)'s d_TO [m] and angle [rad] from the scan, if ``use[0]``.
-    others : (n, 3) the robots' poses x, y [m], φ [rad] as the others hold them
-        (received, extrapolated to now), if ``use[1]``.
-    others_velocity : (n, 2) their velocities [m/s] as received.
-    leader : (5,) [1 if a leader state arrived this step, its x, y [m], φ [rad],
-        the leader's advance since it was taken [m]], if ``use[1]``: eq. (2)'s
-        realised path is built from the received leader states, and its
-        current arc length is the last one's plus the advance.
+    received, received_velocity, received_stamp : (n, 3), (n, 2), (n,) the
+        robots' states as received over the radio (pose x, y [m], φ [rad],
+        velocity [m/s], the step each was taken at), if ``use[1]``.
+    others : (n, 3) scratch: the received poses extrapolated to now.
+    leader_stamp : (1,) the stamp of the leader state last added to eq. (2)'s path.
     """
 
     use: np.ndarray
     gap: np.ndarray
     bearing: np.ndarray
+    received: np.ndarray
+    received_velocity: np.ndarray
+    received_stamp: np.ndarray
     others: np.ndarray
-    others_velocity: np.ndarray
-    leader: np.ndarray
+    leader_stamp: np.ndarray
 
 
 class Output(NamedTuple):
@@ -203,6 +203,31 @@ class Bundles(NamedTuple):
     state: State
     out: Output
     perceived: Perceived
+
+
+@njit(cache=True)
+def received_leader(k: int, h: float, path: PathState, perceived: Perceived) -> float:
+    """The radio's states for this step: eq. (2)'s path and the VAC's neighbours.
+
+    A leader state that arrived since the last step is added to the realised
+    path (the path holds only received leader poses); the leader's current
+    arc length is the last sample's plus its advance since, v·age, v its
+    received speed along its heading. Every robot's received pose is
+    extrapolated at its received velocity over its age into ``others`` (the
+    VAC, eq. 7). Returns the leader's arc length s [m].
+    """
+    rx, rv, stamp, others = (perceived.received, perceived.received_velocity,
+                             perceived.received_stamp, perceived.others)
+    for i in range(rx.shape[0]):
+        age = (k - stamp[i]) * h
+        others[i, 0] = rx[i, 0] + rv[i, 0] * age
+        others[i, 1] = rx[i, 1] + rv[i, 1] * age
+        others[i, 2] = rx[i, 2]
+    if stamp[0] != perceived.leader_stamp[0]:
+        path_append_state(path, rx[0, 0], rx[0, 1], rx[0, 2])
+        perceived.leader_stamp[0] = stamp[0]
+    forward = rv[0, 0] * np.cos(rx[0, 2]) + rv[0, 1] * np.sin(rx[0, 2])
+    return path.s[path.count[0] - 1] + forward * (k - stamp[0]) * h
 
 
 @njit(cache=True)
@@ -257,10 +282,7 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
     sig = out.signals
     radio = perceived.use[1] == 1
     if radio:  # eq. (2) from the leader states received ([sensing] neighbours = "comms")
-        lm = perceived.leader
-        if lm[0] == 1.0:
-            path_append_state(path, lm[1], lm[2], lm[3])
-        s_now = path.s[path.count[0] - 1] + lm[4]
+        s_now = received_leader(k, h, path, perceived)
     else:
         path_append_state(path, meas[0, 0], meas[0, 1], meas[0, 2])
         s_now = path.s[path.count[0] - 1]
@@ -307,8 +329,8 @@ def control_step(k: int, h: float, meas: np.ndarray, lead: LeaderReference, path
     tv_gap, tv_bearing, tv_closing = scratch[4], scratch[5], scratch[6]
     tv_index = np.empty(n, np.int64)
     if radio:
-        nearest_robots_seen_into(meas, vel, perceived.others, perceived.others_velocity, fp,
-                                 tv_gap, tv_bearing, tv_index, tv_closing)
+        nearest_robots_seen_into(meas, vel, perceived.others, perceived.received_velocity,
+                                 fp, tv_gap, tv_bearing, tv_index, tv_closing)
     else:
         nearest_robots_into(meas, vel, fp, tv_gap, tv_bearing, tv_index, tv_closing)
     for i in range(1, n):  # eq. (11)
