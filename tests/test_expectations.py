@@ -327,12 +327,28 @@ def test_safety_infeasible_steps():
         parse_expect({"follower1": {key: 1}}, ROBOTS)  # a run-wide key
 
 
+@pytest.mark.parametrize("key", ["max_pose_error_m", "max_state_age_s"])
+def test_sensing_keys_limit_the_layer_metrics_and_are_na_without_it(key):
+    """The sensing layer's keys: per robot, the worst robot reported; "n/a" when the
+    run's layer does not measure them (the controllers saw the truth, no radio)."""
+    m = metrics(leader={key: 0.002}, follower1={key: 0.004}, follower2={key: 0.003})
+    r = rows({key: 0.005}, m)[key]
+    assert r.passed and r.measured == 0.004 and "follower1" in r.measured_text
+    r = rows({key: 0.0035}, m)[key]
+    assert not r.passed
+    r = rows({key: 0.0035, "leader": {key: 0.001}}, m)
+    assert not r[f"leader.{key}"].passed
+    r = rows({key: 0.0}, metrics())[key]
+    assert r.passed and r.measured is None and r.measured_text == "n/a"
+
+
 def test_every_key_has_a_passing_and_failing_test_above():
     # guard: adding a key to expectations.py without a test here fails
     tested = {"reach_goal_within_s", "convoy_switches_min", "max_robot_robot_contacts",
               "max_robot_obstacle_contacts", "max_penetration_m", "min_obstacle_clearance_m",
               "min_robot_gap_m", "max_rms_tracking_error_m", "max_rms_formation_error_m",
-              "max_saturation_fraction", "max_safety_infeasible_steps"}
+              "max_saturation_fraction", "max_safety_infeasible_steps", "max_pose_error_m",
+              "max_state_age_s"}
     assert set(key_specs()) == tested
     # ... and the keys the built-in controllers declare.
     assert set(controller_specs()) >= {"min_vac_correction_rad_s"}

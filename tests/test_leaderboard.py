@@ -12,7 +12,7 @@ from conftest import REPO, SCENARIOS
 
 from formation_mj.cli import main
 from formation_mj.scenario import ScenarioError
-from formation_mj.tools.leaderboard import load_leaderboard, run_leaderboard, summarise
+from formation_mj.tools.leaderboard import load_leaderboard, markdown, run_leaderboard, summarise
 from formation_mj.tools.sweep import WALL_COLUMNS, dask_client
 
 SIMPLE = """\
@@ -217,5 +217,27 @@ def test_the_shipped_leaderboard_loads():
     assert {s.name for s in board.scenarios} == {p.stem for p in SCENARIOS.glob("*.toml")}
     assert board.plants == ("mujoco", "kinematic") and board.seeds == (0, 1)
     doc = board.to_json()
-    assert len(doc["runs"]) == len(board.configs) * len(board.scenarios) * 2 * 2
+    na = {(board.configs[c].label, board.scenarios[s].name) for c, s, _ in board.not_applicable}
+    assert na == {("orca", "paper-sensing"), ("orca + cbf", "paper-sensing")}
+    assert len(doc["runs"]) == (len(board.configs) * len(board.scenarios) - len(na)) * 2 * 2
     json.dumps(doc)
+
+
+def test_a_perception_the_controller_does_not_read_is_not_applicable(board_dir, capsys):
+    """ORCA reads neither the scan nor the radio: on a scenario that gives them it is not
+    run, and the report says so instead of counting failed runs."""
+    shutil.copy(SCENARIOS / "paper-sensing.toml", board_dir / "scen")
+    (board_dir / "bench.toml").write_text(SIMPLE.replace("duration = 3.0", "duration = 0.5"))
+    board = load_leaderboard(board_dir / "bench.toml")
+    names = [s.name for s in board.scenarios]
+    orca = [c.index for c in board.configs if c.controller.name == "orca"]
+    assert {(c, names[s]) for c, s, _ in board.not_applicable} == {
+        (c, "paper-sensing") for c in orca}
+    assert all("sensing.obstacles" in why for _, _, why in board.not_applicable)
+    runs = board.runs()
+    per = len(board.plants) * len(board.seeds)
+    assert len(runs) == (len(board.configs) * len(names) - len(orca)) * per
+    assert not [r for r in runs if r.config in orca and names[r.scenario] == "paper-sensing"]
+    text = markdown(board, [])
+    assert "## Not applicable (not run)" in text and "orca on paper-sensing" in text
+    assert f"less {len(orca) * per} not applicable" in text

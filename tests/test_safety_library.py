@@ -2,7 +2,8 @@
 
 With ``[safety] filter = "cbf"`` and its default settings: no robot–robot and
 no robot–obstacle contact event, on both plants, for every library scenario
-with ``cosic2013`` and with ``orca``, and for ``paper-noise`` (5 mm of pose
+with ``cosic2013`` and with ``orca`` (but ``paper-sensing``, whose scan and
+radio ``orca`` does not read), and for ``paper-noise`` (5 mm of pose
 noise) over seeds 0–4; the goal is still reached. The one exception to the
 goal, measured and documented: ORCA misses it on ``paper-noise`` with or
 without the filter (its followers' slots wander under the noisy leader path
@@ -59,8 +60,10 @@ seeds = 5
 
 def test_every_run_is_covered(rows):
     lib = {(r["controller"], r["scenario"], r["plant"]) for r in rows if r["seed"] == 0}
+    # orca reads neither the scan nor the radio of paper-sensing: not applicable
     assert lib == {(c, s, p) for c in ("cosic2013", "orca") for s in LIBRARY
-                   for p in ("mujoco", "kinematic")}
+                   for p in ("mujoco", "kinematic")
+                   if (c, s) != ("orca", "paper-sensing")}
     noisy = {(r["plant"], r["seed"]) for r in rows
              if r["scenario"] == "paper-noise" and r["controller"] == "cosic2013"}
     assert noisy == {(p, s) for p in ("mujoco", "kinematic") for s in range(5)}

@@ -72,7 +72,9 @@ class KeySpec:
         key it limits; None for the testbed's own keys.
     controller : the controller (or safety filter) that declares it (None: the
         testbed's own).
-    owner_kind : ``"controller"`` or ``"safety filter"``: what ``controller`` names.
+    owner_kind : ``"controller"`` or ``"safety filter"``: what ``controller`` names;
+        ``"sensing"`` for the sensing layer's keys (not applicable to a run
+        without the part of the layer that measures them).
     """
 
     name: str
@@ -119,6 +121,13 @@ _SPECS: tuple[KeySpec, ...] = (
     KeySpec("max_safety_infeasible_steps", "max", "count", False, False, _count,
             "control steps on which the safety filter could not keep every constraint "
             "(not applicable without a filter)"),
+    KeySpec("max_pose_error_m", "max", "m", True, False, nonneg,
+            "largest distance from the pose the controllers saw (estimate or fix) to the "
+            "truth (not applicable when they see the truth)", metric="max_pose_error_m",
+            owner_kind="sensing"),
+    KeySpec("max_state_age_s", "max", "s", True, False, nonneg,
+            "largest age of the robot's state as the others held it (not applicable "
+            "without the radio)", metric="max_state_age_s", owner_kind="sensing"),
 )
 
 

@@ -249,6 +249,21 @@ def parse_config(cls: Any, table: Mapping[str, Any], key: str) -> Any:
         raise Invalid(key, f"{type(exc).__name__}: {exc}") from None
 
 
+def missing_perception(sc: Any, controller: type) -> tuple[str, str] | None:
+    """(key, problem) if scenario ``sc`` gives ``controller`` a perception it does not
+    read (``[sensing] obstacles = "lidar"``, ``neighbours = "comms"``; the class
+    attribute ``perception`` lists what a controller reads), else None."""
+    reads = tuple(getattr(controller, "perception", ()))
+    for key, value, needs, other in (
+            ("sensing.obstacles", sc.sensing.obstacles, "lidar", "map"),
+            ("sensing.neighbours", sc.sensing.neighbours, "comms", "truth")):
+        if value == needs and needs not in reads:
+            return key, (f"controller {sc.control.controller!r} does not read {needs!r} "
+                         f"perception (it reads: {', '.join(reads) or 'none'}); use {other} "
+                         f"with it")
+    return None
+
+
 def expectation_metrics(installed: bool = True) -> dict[str, tuple[str, str, Any]]:
     """``[expect]`` keys declared by the metrics of every registered controller and
     safety filter: key → (kind, its name, metric). One that fails to load contributes

@@ -82,15 +82,15 @@ COMMS_METRICS: tuple[RobotMetric, ...] = (
     RobotMetric("mean_state_age_s", "state_age", "mean", "s",
                 "mean age of this robot's state as the others held it"),
     RobotMetric("max_state_age_s", "state_age", "max", "s",
-                "largest age of this robot's state as the others held it",
-                expect_key="max_state_age_s"),
+                "largest age of this robot's state as the others held it"),
 )
+#: (``[expect]`` limits ``max_pose_error_m`` and ``max_state_age_s``:
+#: :mod:`formation_mj.scenario.expect`.)
 POSE_METRICS: tuple[RobotMetric, ...] = (
     RobotMetric("rms_pose_error_m", "pose_error", "rms", "m",
                 "RMS distance from the pose the controllers saw to the truth"),
     RobotMetric("max_pose_error_m", "pose_error", "max", "m",
-                "largest distance from the pose the controllers saw to the truth",
-                expect_key="max_pose_error_m"),
+                "largest distance from the pose the controllers saw to the truth"),
     RobotMetric("rms_heading_error_rad", "heading_error", "rms", "rad",
                 "RMS heading error of what the controllers saw"),
 )

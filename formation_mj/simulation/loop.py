@@ -137,6 +137,8 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
         rngs = streams(sc.seed)
         sensing = Sensing(sc, g, pose, rngs[1], rngs[3], rngs[4], rngs[5])
         sensing.reset(plant)
+        # Live: the sinks that stream (MCAP) write them as they come.
+        rec.scans, rec.drops = sensing.scans, sensing.drops
     # The recorded formation slots follow the leader's true path.
     truth_path = plain(LeaderPath(pose[0], capacity=steps + 1).state)
     p_form, q_form = setup.p, setup.q
@@ -210,8 +212,6 @@ def simulate(prep: Prepared, progress: ProgressFn | None = None,
             rec.safety = _summary(safety, fname, rec)
         if sensing is not None:
             rec.sensing = sensing.summary()
-            rec.scans = sensing.scans
-            rec.drops = sensing.drops
         for obs_ in observers:
             obs_.close(rec)
     if progress is not None:

@@ -16,7 +16,7 @@ import numpy as np
 from formation_mj.control.planner import PlanningError, Trajectory, plan_leader_trajectory
 from formation_mj.scenario import Scenario, ScenarioError
 from formation_mj.scenario.params import NO_FILTER
-from formation_mj.scenario.registry import SAFETY, declarations, load
+from formation_mj.scenario.registry import SAFETY, declarations, load, missing_perception
 from formation_mj.scenario.validation import Invalid
 from formation_mj.sensing.layer import declared as sensing_declared
 from formation_mj.world.geometry import FleetGeometry
@@ -138,13 +138,9 @@ def _safety_filter(sc: Scenario, controller: type) -> type | None:
 
 def _check_perception(sc: Scenario, controller: type) -> None:
     """A controller must read what the scenario's perception gives it."""
-    reads = tuple(getattr(controller, "perception", ()))
-    for key, value, needs in (("sensing.obstacles", sc.sensing.obstacles, "lidar"),
-                              ("sensing.neighbours", sc.sensing.neighbours, "comms")):
-        if value == needs and needs not in reads:
-            raise Invalid(key, f"controller {sc.control.controller!r} does not read "
-                          f"{needs!r} perception (it reads: {', '.join(reads) or 'none'}); "
-                          f"use {'map' if needs == 'lidar' else 'truth'} with it")
+    missing = missing_perception(sc, controller)
+    if missing is not None:
+        raise Invalid(*missing)
 
 
 def prepare(sc: Scenario) -> Prepared:

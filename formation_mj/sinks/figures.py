@@ -7,7 +7,9 @@
   switches and contacts.
 * ``states.png`` (Fig. 5): x, y and phi of every robot against its reference,
   and the tracking error |e_z|, over time; spans out of the formation mode
-  (a convoy, the ramp into it) shaded.
+  (a convoy, the ramp into it) shaded. When the controllers do not see the
+  true pose (``[sensing]``: an estimator or pose fixes), a fifth panel: the
+  estimation error, the distance from the pose they saw to the truth.
 * ``controls.png`` (Fig. 6): one panel per robot with the commanded (after
   saturation) and actual left and right wheel speeds and the ±limit.
 
@@ -50,6 +52,8 @@ COLUMNS: tuple[str, ...] = (
     "x", "y", "phi", "ref_x", "ref_y", "ref_phi", "cmd_left", "cmd_right", "wheel_left",
     "wheel_right", "tracking_error",
 )
+#: Columns drawn when the run has them (the sensing layer's estimation error [m]).
+OPTIONAL_COLUMNS: tuple[str, ...] = ("pose_error",)
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,8 @@ def figure_data_from_run(robot_names: tuple[str, ...], rec: Any,
     """FigureData of a finished run (a :class:`~formation_mj.simulation.Record`)."""
     r = rec.trimmed()
     return FigureData(metrics["scenario"], metrics["plant"], tuple(robot_names), r.t,
-                      {c: r.series[c] for c in COLUMNS}, r.mode != 0, metrics)
+                      {c: r.series[c] for c in (*COLUMNS, *OPTIONAL_COLUMNS) if c in r.series},
+                      r.mode != 0, metrics)
 
 
 def figure_data_from_dir(folder: Path) -> FigureData:
@@ -112,7 +117,9 @@ def figure_data_from_dir(folder: Path) -> FigureData:
         if key not in metrics:
             raise ValueError(f"{mpath}: missing key {key!r}")
     try:
-        table = pq.read_table(tpath, columns=["t", "robot", "mode", *COLUMNS])
+        have = set(pq.read_schema(tpath).names)
+        optional = [c for c in OPTIONAL_COLUMNS if c in have]
+        table = pq.read_table(tpath, columns=["t", "robot", "mode", *COLUMNS, *optional])
     except Exception as exc:  # pyarrow raises several types for bad or missing columns
         raise ValueError(f"{tpath}: cannot read: {exc}") from None
     # Robot order (leader first) is the order of the parquet's robot dictionary;
@@ -135,7 +142,8 @@ def figure_data_from_dir(folder: Path) -> FigureData:
             m.sum() != masks[0].sum() for m in masks):
         raise ValueError(f"{tpath}: robots {list(names)} do not match {mpath}")
     t = table["t"].to_numpy()[masks[0]]
-    series = {c: np.stack([table[c].to_numpy()[m] for m in masks], axis=1) for c in COLUMNS}
+    series = {c: np.stack([table[c].to_numpy()[m] for m in masks], axis=1)
+              for c in (*COLUMNS, *optional)}
     mode = np.asarray(table["mode"].to_numpy(zero_copy_only=False)).astype(str)[masks[0]]
     first = str(mode[0]) if len(mode) else ""
     held = metrics.get("modes", [first])[0] if metrics.get("modes") else first
@@ -270,16 +278,18 @@ def draw_states(d: FigureData) -> Any:
     w, h = SIZES_PX["states.png"]
     fig = Figure(figsize=(w / DPI, h / DPI), dpi=DPI)
     fig.subplots_adjust(left=0.08, right=0.99, bottom=0.05, top=0.90, hspace=0.08)
-    axes = fig.subplots(4, 1, sharex=True)
     s = d.series
     rows = (("x", "x [m]"), ("y", "y [m]"), ("phi", "φ [rad]"),
             ("tracking_error", "tracking error |e_z| [m]"))
+    if "pose_error" in s:
+        rows += (("pose_error", "estimation error [m]"),)
+    axes = fig.subplots(len(rows), 1, sharex=True)
     for r, (ax, (var, label)) in enumerate(zip(axes, rows, strict=True)):
         _shade_convoy(ax, d, label=r == 0)
         for i, _ in enumerate(d.robot_names):
             col = _rgb(i)
             ax.plot(d.t, s[var][:, i], "-", color=col, linewidth=1.4)
-            if var != "tracking_error":
+            if var not in ("tracking_error", "pose_error"):
                 ax.plot(d.t, s[f"ref_{var}"][:, i], "--", color=col, linewidth=1.0, alpha=0.9)
         ax.set_ylabel(label)
         ax.grid(True, color="0.9")

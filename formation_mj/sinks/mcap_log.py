@@ -198,11 +198,14 @@ def value_blocks(channels: tuple[tuple[str, str], ...]) -> tuple[str, ...]:
 
     Each is ``n_robots`` wide: pose, quaternion z/w of phi, the reference, the
     wheels, the controller channels, the previous point of each path segment
-    and the formation slot.
+    and the formation slot (and the quaternion of the pose the controllers
+    saw, when the sensing layer records it).
     """
+    seen = ("seen_qz", "seen_qw") if any(name == "seen_phi" for name, _ in channels) else ()
     return ("x", "y", "qz", "qw", "ref_x", "ref_y", "ref_qz", "ref_qw",
             *(col for _, col in _WHEEL_JOINTS), *(name for name, _ in channels),
-            "prev_x", "prev_y", "prev_ref_x", "prev_ref_y", "formation_x", "formation_y")
+            "prev_x", "prev_y", "prev_ref_x", "prev_ref_y", "formation_x", "formation_y",
+            *seen)
 
 
 class McapLog:
@@ -238,14 +241,19 @@ class McapLog:
         self.channels = controller_channels(signals)
         self._blocks = value_blocks(self.channels)
         self._period_steps = max(1, round(chunk_period / sc.control.control_period))
+        self._h = sc.control.control_period
         self._file = open(path, "wb")  # closed in close()
         self._closed = False
         w = self._writer = _McapWriter(self._file, _PROFILE, _LIBRARY)
         schema: dict[str, int] = {}
-        for cls in (FrameTransforms, SceneUpdate, PoseInFrame, JointStates):
+
+        def register(cls: Any) -> None:
             name = cls.DESCRIPTOR.full_name
             schema[name] = w.register_schema(
                 name, "protobuf", build_file_descriptor_set(cls).SerializeToString())
+
+        for cls in (FrameTransforms, SceneUpdate, PoseInFrame, JointStates):
+            register(cls)
 
         def channel(topic: str, cls: Any) -> int:
             return w.register_channel(topic, "protobuf", schema[cls.DESCRIPTOR.full_name])
@@ -266,10 +274,13 @@ class McapLog:
         })
         ch_tf = channel("/tf", FrameTransforms)
         ch_scene = channel("/scene", SceneUpdate)
+        estimate = "seen_qz" in self._blocks
         robot_channels = [(channel(f"/robots/{name}/pose", PoseInFrame),
                            channel(f"/robots/{name}/reference", PoseInFrame),
                            channel(f"/robots/{name}/wheels", JointStates),
-                           channel(f"/robots/{name}/controller", JointStates))
+                           channel(f"/robots/{name}/controller", JointStates),
+                           *([channel(f"/robots/{name}/estimate", PoseInFrame)]
+                             if estimate else []))
                           for name in self._names]
         # The messages of a step in file order, as (channel, template).
         tf, robots, scene = _templates(prep, self._blocks, self.channels, modes)
@@ -285,6 +296,23 @@ class McapLog:
         self._encodings: dict[tuple[Any, ...], tuple[bytearray, list, list]] = {}
         self._layouts: dict[bytes, _StepLayout] = {}
         self._done = 0
+        # The sparse topics (scans every 0.1 s, lost broadcasts): chunks of their own.
+        self._scan_channels: list[int] = []
+        self._drop_channel: int | None = None
+        self._scan_done = self._drop_done = 0
+        if sc.sensing.obstacles == "lidar":
+            from foxglove_schemas_protobuf.LaserScan_pb2 import LaserScan
+
+            register(LaserScan)
+            self._scan_channels = [channel(f"/robots/{name}/scan", LaserScan)
+                                   for name in self._names]
+            rays = sc.sensing.lidar.rays
+            self._scan_angles = (-np.pi, -np.pi + 2.0 * np.pi * (rays - 1) / rays)
+        if sc.sensing.neighbours == "comms":
+            from foxglove_schemas_protobuf.Log_pb2 import Log
+
+            register(Log)
+            self._drop_channel = channel("/comms/drops", Log)
 
     def on_step(self, k: int, rec: Record) -> None:
         """Called after step ``k``; writes and flushes a chunk every ``chunk_period``."""
@@ -301,7 +329,11 @@ class McapLog:
             return np.concatenate([s[name][pa:pa + 1], s[name][a:b - 1]])
 
         phi, ref_phi = 0.5 * s["phi"][a:b], 0.5 * s["ref_phi"][a:b]
-        block: dict[str, np.ndarray] = {
+        block: dict[str, np.ndarray] = {}
+        if "seen_qz" in self._blocks:
+            seen = 0.5 * s["seen_phi"][a:b]
+            block["seen_qz"], block["seen_qw"] = np.sin(seen), np.cos(seen)
+        block |= {
             "qz": np.sin(phi), "qw": np.cos(phi), "ref_qz": np.sin(ref_phi),
             "ref_qw": np.cos(ref_phi),
             "saturated": rec.saturated[a:b].astype(float),
@@ -417,6 +449,54 @@ class McapLog:
             o += r * size
         self._writer.write_chunk(buf, self._channels, t_ns, offsets)
         self._done = b
+        self._write_sparse(b, rec)
+
+    def _write_sparse(self, b: int, rec: Record) -> None:
+        """The scans (``/robots/<name>/scan``) and lost broadcasts (``/comms/drops``)
+        taken before step ``b`` and not yet written: a chunk for each topic group."""
+        h = self._h
+        if self._scan_channels:
+            from foxglove_schemas_protobuf.LaserScan_pb2 import LaserScan
+
+            batch = [sc for sc in rec.scans[self._scan_done:] if sc[0] < b]
+            self._scan_done += len(batch)
+            rows = []
+            for k, ranges in batch:
+                msgs = []
+                for i, name in enumerate(self._names):
+                    m = LaserScan(frame_id=name, start_angle=self._scan_angles[0],
+                                  end_angle=self._scan_angles[1])
+                    m.pose.orientation.w = 1.0
+                    m.ranges.extend(ranges[i].astype(float).tolist())
+                    msgs.append(m)
+                rows.append((k, msgs))
+            self._sparse_chunk(rows, self._scan_channels, h)
+        if self._drop_channel is not None:
+            from foxglove_schemas_protobuf.Log_pb2 import Log
+
+            batch = [d for d in rec.drops[self._drop_done:] if d[0] < b]
+            self._drop_done += len(batch)
+            rows = [(k, [Log(level=Log.WARNING, name="comms", message="broadcast lost: "
+                             + ", ".join(self._names[j] for j in lost))])
+                    for k, lost in batch]
+            self._sparse_chunk(rows, [self._drop_channel], h)
+
+    def _sparse_chunk(self, rows: list[tuple[int, list[Any]]], channels: list[int],
+                      h: float) -> None:
+        """One chunk of protobuf messages: per row (step k, one message per channel)."""
+        if not rows:
+            return
+        buf = bytearray(self._writer.chunk_prefix)
+        t_ns = np.array([round(k * h * 1e9) for k, _ in rows], dtype=np.int64)
+        offsets = np.empty((len(rows), len(channels)), dtype=np.int64)
+        for r, ((k, msgs), t) in enumerate(zip(rows, t_ns, strict=True)):
+            for c, (channel, msg) in enumerate(zip(channels, msgs, strict=True)):
+                msg.timestamp.FromNanoseconds(int(t))
+                data = msg.SerializeToString()
+                offsets[r, c] = len(buf)
+                buf += _MESSAGE_HEAD.pack(_OP_MESSAGE, 22 + len(data), channel, k, int(t),
+                                          int(t)) + data
+        self._writer.write_chunk(bytes(buf), channels, t_ns, offsets)
 
     def close(self, rec: Record) -> None:
         """Write the remaining steps, the summary and the footer; close the file.
@@ -475,9 +555,11 @@ def _templates(prep: Prepared, blocks: tuple[str, ...], channels: tuple[tuple[st
                        for joint, c in _WHEEL_JOINTS)
         ctrl = tuple(_Sub(2, (_string(1, s), _F64(2, col(s, i), implicit=False)))
                      for s, _ in channels)
-        robots.append(((ts, _string(2, "world"), pose(i, "")),
-                       (ts, _string(2, "world"), pose(i, "ref_")),
-                       (ts, *wheels), (ts, *ctrl)))
+        parts = [(ts, _string(2, "world"), pose(i, "")),
+                 (ts, _string(2, "world"), pose(i, "ref_")), (ts, *wheels), (ts, *ctrl)]
+        if "seen_qz" in blocks:  # the pose the controllers saw
+            parts.append((ts, _string(2, "world"), pose(i, "seen_")))
+        robots.append(tuple(parts))
     # /scene: static part + mode part + this step's part (see _static_scene).
     lines = []
     for i in range(n):

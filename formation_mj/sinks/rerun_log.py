@@ -23,10 +23,15 @@ Entity paths (``<name>`` is ``leader``, ``follower1`` ...):
                                     per step, shown from the start up to the cursor
 ``world/robots/<name>/reference``   LineStrips3D per step: the reference path, likewise
 ``world/robots/<name>/slot``        Points3D per step (followers): the formation slot
+``world/robots/<name>/estimate``    LineStrips3D per step: the path of the pose the
+                                    controllers saw (estimate or fix), with ``[sensing]``
+``world/robots/<name>/scan``        Points3D every 0.1 s: the scan's returns in the
+                                    world, with ``obstacles = "lidar"``
 ``world/mode``                      Points3D per step: label above the leader, the mode
 ``world/contacts``                  Points3D per contact event at its start: the point
                                     of deepest penetration, labelled pair and depth
-``events``                          TextLog: mode switches and contacts
+``events``                          TextLog: mode switches, contacts and lost
+                                    broadcasts (``neighbours = "comms"``, DEBUG)
 ``plots/x|y|phi/<name>``            Scalars per step: [actual, reference] (Fig. 5)
 ``plots/tracking_error/<name>``     Scalars per step: |e_z| [m]
 ``plots/wheels/<name>``             Scalars per step: commanded and actual left/right
@@ -305,6 +310,12 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any],
                              columns=rr.Points3D.columns(positions=np.column_stack(
                                  [s["formation_x"][:, i], s["formation_y"][:, i],
                                   np.full(n, _PATH_Z)])))
+        if "seen_x" in s:  # the pose the controllers saw, beside the truth
+            rec.send_columns(f"world/robots/{name}/estimate", indexes=[time],
+                             columns=rr.LineStrips3D.columns(
+                                 strips=_segment_strips(s["seen_x"][:, i], s["seen_y"][:, i]),
+                                 colors=np.tile(_rgb(i, 110), (n, 1))))
+    _log_scans(rec, prep, r)
     # The mode, as a label above the leader.
     labels = r.mode_labels().tolist()
     rec.send_columns("world/mode", indexes=[time], columns=rr.Points3D.columns(
@@ -322,6 +333,9 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any],
                              colors=np.tile([220, 0, 0], (len(events), 1)),
                              radii=np.full(len(events), 0.05)))
     log = [(float(m["t"]), f"mode → {m['to']}", "INFO") for m in metrics.get("mode_switches", [])]
+    h = prep.scenario.control.control_period
+    log += [(k * h, "broadcast lost: " + ", ".join(g.robot_names[j] for j in lost), "DEBUG")
+            for k, lost in r.drops]
     log += [(float(e["t_start"]),
              f"contact {e['a']}–{e['b']} {e['t_start']:.3f}-{e['t_end']:.3f} s, "
              f"max depth {1000 * e['max_penetration_m']:.1f} mm", "WARN") for e in events]
@@ -361,6 +375,37 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any],
             _log_scalars(rec, time, path, np.column_stack([s[sig.name][:, i] for sig in sigs]))
     _series_style(rec, "plots/mode", ["mode index (0 = formation)"], [[0, 0, 0]], [1.5])
     _log_scalars(rec, time, "plots/mode", r.mode[:, None].astype(np.float64))
+
+
+def _log_scans(rec: Any, prep: Prepared, r: Record) -> None:
+    """Each robot's kept scans as world points (its returns, from where it really was)."""
+    import rerun as rr
+
+    if not r.scans:
+        return
+    g = prep.geometry
+    s = r.series
+    h = prep.scenario.control.control_period
+    steps = np.array([k for k, _ in r.scans if k < r.steps], dtype=np.int64)
+    if not len(steps):
+        return
+    rays = r.scans[0][1].shape[1]
+    angles = -np.pi + 2.0 * np.pi * np.arange(rays) / rays
+    for i, name in enumerate(g.robot_names):
+        points, lengths = [], []
+        for k, ranges in r.scans[:len(steps)]:
+            rng = ranges[i].astype(float)
+            hit = np.isfinite(rng)
+            a = s["phi"][k, i] + angles[hit]
+            points.append(np.column_stack([s["x"][k, i] + rng[hit] * np.cos(a),
+                                           s["y"][k, i] + rng[hit] * np.sin(a),
+                                           np.full(hit.sum(), 0.135)]))
+            lengths.append(int(hit.sum()))
+        rec.send_columns(f"world/robots/{name}/scan", indexes=[_time(steps * h)],
+                         columns=rr.Points3D.columns(
+                             positions=np.concatenate(points),
+                             colors=np.tile(_rgb(i, 200), (int(sum(lengths)), 1)),
+                             radii=np.full(int(sum(lengths)), 0.015)).partition(lengths))
 
 
 def write_rrd(path: Path, prep: Prepared, rec: Record, metrics: dict[str, Any]) -> None:

@@ -174,6 +174,11 @@ def evaluate(limits: Sequence[Limit], metrics: Mapping[str, Any]) -> list[Outcom
                                note=f"declared by {spec.owner_kind} {spec.controller}; "
                                     f"the run used {what}"))
             continue
+        if spec.owner_kind == "sensing" and all(
+                metrics["robots"][r].get(spec.metric) is None for r in robots):
+            out.append(Outcome(lim.label, lim.key, lim.value, limit_text, None, "n/a", True,
+                               note="the run's sensing layer does not measure it"))
+            continue
         if lim.key == "max_safety_infeasible_steps":
             n = metrics.get("safety_infeasible_steps")
             if not safety:

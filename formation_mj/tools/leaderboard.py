@@ -62,7 +62,7 @@ import statistics
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -165,6 +165,9 @@ class Leaderboard:
     seeds: tuple[int, ...]
     fixed: tuple[tuple[str, Any], ...]
     left_out: tuple[tuple[str, str], ...] = ()
+    #: (configuration index, scenario index, why) of the pairs that are not run: the
+    #: scenario gives a perception the controller does not read.
+    not_applicable: tuple[tuple[int, int, str], ...] = ()
 
     @property
     def inputs(self) -> tuple[Path, ...]:
@@ -175,8 +178,11 @@ class Leaderboard:
         wc = len(str(max(len(self.configs) - 1, 0)))
         ws = len(str(max(self.seeds)))
         out = []
+        skip = {(c, s) for c, s, _ in self.not_applicable}
         for c in self.configs:
             for si, sc in enumerate(self.scenarios):
+                if (c.index, si) in skip:
+                    continue
                 for plant in self.plants:
                     for seed in self.seeds:
                         ov = (*self.fixed, *c.overrides, ("seed", seed))
@@ -192,6 +198,8 @@ class Leaderboard:
                          "safety": c.safety.name, "overrides": dict(c.overrides[2:])}
                         for c in self.configs],
             "left_out": [{"entry": e, "why": why} for e, why in self.left_out],
+            "not_applicable": [{"config": c, "scenario": self.scenarios[si].name, "why": why}
+                               for c, si, why in self.not_applicable],
             "scenarios": [{"name": s.name, "file": str(s.path), "sha256": s.sha256}
                           for s in self.scenarios],
             "plants": list(self.plants), "seeds": list(self.seeds), "set": dict(self.fixed),
@@ -385,7 +393,24 @@ def load_leaderboard(path: str | Path) -> Leaderboard:
     board = Leaderboard(src, configs, tuple(scenarios), plants, seeds, fixed,
                         tuple(left_out))
     _check(board, controllers, filters)
-    return board
+    return replace(board, not_applicable=_not_applicable(board))
+
+
+def _not_applicable(board: Leaderboard) -> tuple[tuple[int, int, str], ...]:
+    """The (configuration, scenario) pairs whose scenario gives a perception the
+    configuration's controller does not read (``[sensing]``): not run, listed."""
+    import tomllib
+
+    out = []
+    for c in board.configs:
+        cls = registry.load(c.controller.name)
+        for si, sc in enumerate(board.scenarios):
+            parsed = parse_scenario(tomllib.loads(sc.text), str(sc.path), plant=board.plants[0],
+                                    overrides={**dict(board.fixed), **dict(c.overrides)})
+            missing = registry.missing_perception(parsed, cls)
+            if missing is not None:
+                out.append((c.index, si, f"{missing[0]}: {missing[1]}"))
+    return tuple(out)
 
 
 def _check(board: Leaderboard, controllers: Sequence[Entry], filters: Sequence[Entry]) -> None:
@@ -550,9 +575,11 @@ def markdown(board: Leaderboard, rows: Sequence[Mapping[str, Any]]) -> str:
     """``leaderboard.md``: the table of :func:`summarise` and what was run."""
     entries = summarise(board, rows)
     head = [h for _, h in COLUMNS]
+    na = len(board.not_applicable) * len(board.plants) * len(board.seeds)
     lines = [f"# Leaderboard: {board.source}", "",
              f"{len(board.configs)} configuration(s) x {len(board.scenarios)} scenario(s) x "
-             f"{len(board.plants)} plant(s) x {len(board.seeds)} seed(s) = {len(rows)} runs "
+             f"{len(board.plants)} plant(s) x {len(board.seeds)} seed(s)"
+             + (f" less {na} not applicable (below)" if na else "") + f" = {len(rows)} runs "
              f"(scenarios: {', '.join(s.name for s in board.scenarios)}; seeds: "
              f"{', '.join(map(str, board.seeds))}"
              + (f"; set: {', '.join(f'{k} = {v!r}' for k, v in board.fixed)}"
@@ -572,6 +599,10 @@ def markdown(board: Leaderboard, rows: Sequence[Mapping[str, Any]]) -> str:
             why = str(r.get("error") or "").splitlines()[0] if r.get("error") else ""
             lines.append(f"- `{r['run_id']}` ({r['label']}, {r['scenario']}, {r['plant']}, "
                          f"seed {r['seed']}): {r['status']}: {why}")
+    if board.not_applicable:
+        lines += ["", "## Not applicable (not run)", ""]
+        lines += [f"- {board.configs[c].label} on {board.scenarios[si].name}: {why}"
+                  for c, si, why in board.not_applicable]
     if board.left_out:
         lines += ["", "## Left out", ""]
         lines += [f"- {e}: {why}" for e, why in board.left_out]
