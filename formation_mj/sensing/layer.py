@@ -53,7 +53,7 @@ from formation_mj.scenario.sensing_schema import latency_steps, period_steps
 from formation_mj.sensing.comms import Radio, wheel_velocity_into
 from formation_mj.sensing.ekf import PoseEKF
 from formation_mj.sensing.lidar import Scanner, nearest_obstacle_return
-from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, odometry_into, pose_rows
+from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, odometry_step, pose_rows
 from formation_mj.world.geometry import FleetGeometry, wrap_angle
 
 #: The layer's signals about the pose the controllers saw.
@@ -196,8 +196,9 @@ class Sensing:
         if self._ekf is None:
             return
         plant.enable_sensors()
-        self._enc = self._encoders.read(plant.wheel_angles())
-        self._rate = self._gyro.read(plant.yaw_rates(), self._sensor_rng)
+        self._enc = np.array(self._encoders.read(plant.wheel_angles()), dtype=float)
+        self._rate = np.array(self._gyro.read(plant.yaw_rates(), self._sensor_rng), dtype=float)
+        self._no_noise = np.zeros(self._n)
 
     def observe(self, k: int, truth: np.ndarray, plant: Any, obs: Observation,
                 signals: np.ndarray) -> None:
@@ -213,16 +214,17 @@ class Sensing:
         ekf = self._ekf
         if ekf is not None:
             if k > 0:
-                enc = self._encoders.read(plant.wheel_angles())
-                rate = self._gyro.read(plant.yaw_rates(), self._sensor_rng)
-                u, var = self._u, self._var
-                odometry_into(self._enc, enc, self._rate, rate, self._r, self._h,
-                              self._encoders.increment_variance, self._gyro.noise_std, u, var)
-                self._enc, self._rate = enc, rate
-                ekf.predict(u, var)
+                gyro = self._gyro
+                noise = (self._sensor_rng.standard_normal(self._n) if gyro.noise_std > 0.0
+                         else self._no_noise)
+                odometry_step(plant.wheel_angles(), plant.yaw_rates(), noise,
+                              self._encoders.resolution, gyro.bias, gyro.noise_std, self._enc,
+                              self._rate, self._r, self._h, self._encoders.increment_variance,
+                              self._u, self._var)
+                ekf.predict(self._u, self._var)
             for fix in arrived:
                 ekf.fix(fix.stamp, fix.z, fix.mask, fix.r)
-                self._fix_stamp[fix.mask != 0] = fix.stamp
+                self._fix_stamp.fill(fix.stamp)  # every robot is fixed at once
             self._seen = ekf.pose
         else:
             for fix in arrived:
@@ -244,7 +246,7 @@ class Sensing:
             radio.deliver(k)
             obs.neighbours, obs.neighbour_velocity = radio.pose, radio.velocity
             obs.neighbour_stamp = radio.stamp
-            signals[self._rows[1]] = radio.age_s(k, self._h)
+            np.multiply(k - radio.stamp, self._h, out=signals[self._rows[1]])
             shared = radio.pose
         scanner = self._scanner
         if scanner is None:

@@ -106,6 +106,30 @@ def odometry_into(enc_prev: np.ndarray, enc_now: np.ndarray, gyro_prev: np.ndarr
 
 
 @njit(cache=True)
+def odometry_step(angles: np.ndarray, rates: np.ndarray, noise: np.ndarray, resolution: float,
+                  bias: float, gyro_std: float, enc_prev: np.ndarray, rate_prev: np.ndarray,
+                  r: np.ndarray, h: float, enc_increment_var: float, u: np.ndarray,
+                  var: np.ndarray) -> None:
+    """One control step of odometry in one call: the encoders read (quantised as
+    :meth:`Encoders.read`), the gyro read (:meth:`Gyro.read`, ``noise`` its standard
+    normal draws), :func:`odometry_inputs` into ``u``, ``var``; ``enc_prev`` (n, 2)
+    and ``rate_prev`` (n,) become this step's readings."""
+    for i in range(u.shape[0]):
+        e0, e1 = angles[i, 0], angles[i, 1]
+        if resolution > 0.0:
+            e0 = np.floor(e0 / resolution) * resolution
+            e1 = np.floor(e1 / resolution) * resolution
+        g = rates[i] + bias
+        if gyro_std > 0.0:
+            g = g + gyro_std * noise[i]
+        u[i, 0] = 0.5 * r[i] * ((e0 - enc_prev[i, 0]) + (e1 - enc_prev[i, 1]))
+        u[i, 1] = 0.5 * h * (rate_prev[i] + g)
+        var[i, 0] = 0.25 * r[i] * r[i] * 2.0 * enc_increment_var
+        var[i, 1] = 0.5 * (h * gyro_std) ** 2
+        enc_prev[i, 0], enc_prev[i, 1], rate_prev[i] = e0, e1, g
+
+
+@njit(cache=True)
 def _wrap_headings(z: np.ndarray) -> None:
     for i in range(z.shape[0]):
         z[i, 2] = wrap1(z[i, 2])
