@@ -231,3 +231,62 @@ def test_pose_fixes_rate_latency_and_noise():
     z = np.array([f.z for _, f in delivered])
     assert z[:, :, :2].std(axis=0) == pytest.approx(np.full((2, 2), 0.005), rel=0.1)
     assert (delivered[0][1].mask == 0b011).all()  # position only (UWB)
+
+
+@pytest.mark.parametrize(("period", "latency", "heading"), [(1, 0, True), (2, 3, True),
+                                                            (5, 2, False)])
+def test_the_fused_step_is_the_components_bit_for_bit(period, latency, heading):
+    """FusedPoseLayer (one compiled call per step) against PoseFixes, odometry_step and
+    PoseEKF called one by one, on the same draws."""
+    from formation_mj.sensing.ekf import FusedPoseLayer
+    from formation_mj.sensing.sensors import odometry_step, pose_rows
+
+    n, h, steps = 3, 0.01, 300
+    rng = np.random.default_rng(7)
+    truth = np.cumsum(rng.normal(0, 0.003, (steps, n, 3)), axis=0)
+    angles = np.cumsum(rng.uniform(0, 0.2, (steps, n, 2)), axis=0)
+    rates = rng.normal(0, 0.5, (steps, n))
+    r = np.full(n, 0.06)
+    enc, gyro = Encoders(1024), Gyro(0.01, bias=0.002)
+
+    def parts():
+        fixes = PoseFixes(n, period, latency, 0.005, 0.01, heading)
+        x0 = truth[0].copy()
+        ekf = PoseEKF(x0, np.diag([1e-6, 1e-6, 1e-4]), Q, buffer_steps=latency + 2)
+        return fixes, ekf
+
+    f1, e1 = parts()
+    noise1, sens1 = np.random.default_rng(1), np.random.default_rng(2)
+    e_prev = enc.read(angles[0])
+    g_prev = gyro.read(rates[0], sens1)
+    u, var = np.zeros((n, 2)), np.zeros((n, 2))
+    stamp = np.zeros(n, dtype=np.int64)
+    ref_seen, ref_rows = [], []
+    for k in range(steps):
+        f1.sample(k, truth[k], noise1)
+        if k > 0:
+            odometry_step(angles[k], rates[k], sens1.standard_normal(n), enc.resolution,
+                          gyro.bias, gyro.noise_std, e_prev, g_prev, r, h,
+                          enc.increment_variance, u, var)
+            e1.predict(u, var)
+        for fix in f1.deliver(k):
+            e1.fix(fix.stamp, fix.z, fix.mask, fix.r)
+            stamp[:] = fix.stamp
+        rows = np.empty((6, n))
+        pose_rows(e1.pose, truth[k], stamp, k, h, rows)
+        ref_seen.append(e1.pose)
+        ref_rows.append(rows)
+
+    f2, e2 = parts()
+    noise2, sens2 = np.random.default_rng(1), np.random.default_rng(2)
+    fused = FusedPoseLayer(e2, f2, enc.read(angles[0]), gyro.read(rates[0], sens2),
+                           enc.resolution, gyro.bias, gyro.noise_std, enc.increment_variance,
+                           r, h)
+    for k in range(steps):
+        rows = np.empty((6, n))
+        seen = fused.step(k, np.ascontiguousarray(truth[k]), angles[k], rates[k], noise2,
+                          sens2, rows)
+        np.testing.assert_array_equal(seen, ref_seen[k])
+        np.testing.assert_array_equal(rows, ref_rows[k])
+    np.testing.assert_array_equal(e2.P, e1.P)
+    assert fused.taken == f1.taken

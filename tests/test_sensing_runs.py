@@ -197,3 +197,12 @@ def test_ideal_plant_sensors_integrate_the_commands(write_scenario):
     r, b = g.wheel_radius, g.half_track
     np.testing.assert_allclose(plant.yaw_rates(), r / (2 * b) * (applied[:, 1] - applied[:, 0]),
                                rtol=1e-12)
+
+
+def test_a_scan_too_large_to_keep_is_refused(write_scenario):
+    """The kept scans (every 0.1 s) are bounded like the record: exit 2 naming the key."""
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write_scenario(MINIMAL.replace("duration = 4.0", "duration = 40000.0")
+                                     + "[sensing]\nobstacles = \"lidar\"\n"
+                                     "[sensing.lidar]\nrays = 100\n"))
+    assert info.value.key == "sensing.lidar.rays" and "scan ranges" in info.value.problem

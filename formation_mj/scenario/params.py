@@ -23,6 +23,11 @@ MAX_LENGTH_M = 1_000.0
 MAX_DURATION_S = 86_400.0
 #: Control steps times robots of one run (the record holds ~30 doubles per cell).
 MAX_RECORD_CELLS = 10_000_000
+#: Scan ranges one run keeps for review (a scan of every robot every
+#: :data:`SCAN_REVIEW_PERIOD_S`).
+MAX_SCAN_VALUES = 50_000_000
+#: The scans a run keeps for review (record, MCAP, rrd): one every this long [s].
+SCAN_REVIEW_PERIOD_S = 0.1
 #: Robots and obstacles in one scenario.
 MAX_ROBOTS = 1_000
 MAX_OBSTACLES = 10_000

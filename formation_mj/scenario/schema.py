@@ -19,6 +19,7 @@ robots overlapping at the start, no collision-free path) are done by
 
 from __future__ import annotations
 
+import math
 import re
 import stat
 import tomllib
@@ -46,11 +47,13 @@ from formation_mj.scenario.params import (
     MAX_POSITION_STD_M,
     MAX_RECORD_CELLS,
     MAX_ROBOTS,
+    MAX_SCAN_VALUES,
     MAX_SPEED_M_S,
     MAX_SUBSTEPS,
     MAX_WHEEL_SPEED_RAD_S,
     MAX_WHEEL_SPEED_STD_RAD_S,
     NO_FILTER,
+    SCAN_REVIEW_PERIOD_S,
     SWITCH_TRIGGERS,
     TIMESTEP_RANGE_S,
     WORLD_EXTENT_M,
@@ -481,6 +484,14 @@ def _build(raw: dict[str, Any], source: str, plant: str | None) -> Scenario:
     sensing = parse_sensing(top.get("sensing", {}), noise, control.control_period)
     comms = parse_comms(top.get("comms", {}), control.control_period)
     actuation = parse_actuation(top.get("actuation", {}), control.control_period)
+    if sensing.obstacles == "lidar":
+        kept = ((math.floor(duration / SCAN_REVIEW_PERIOD_S) + 1) * (len(followers) + 1)
+                * sensing.lidar.rays)
+        if kept > MAX_SCAN_VALUES:
+            raise Invalid("sensing.lidar.rays", f"the run would keep {kept:.3g} scan ranges "
+                          f"(a scan of {len(followers) + 1} robots x {sensing.lidar.rays} rays "
+                          f"every {SCAN_REVIEW_PERIOD_S:g} s for {duration:g} s; at most "
+                          f"{MAX_SCAN_VALUES:.0e}): fewer rays or a shorter duration")
     if "comms" in top and sensing.neighbours != "comms":
         raise Invalid("comms", "the robots broadcast only with sensing.neighbours = \"comms\"")
     safety = _safety(top.get("safety", {}))

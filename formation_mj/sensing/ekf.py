@@ -60,6 +60,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from formation_mj.sensing.sensors import odometry_step, pose_rows
 from formation_mj.world.geometry import wrap1
 
 
@@ -261,3 +262,102 @@ class PoseEKF:
                 np.ascontiguousarray(mask, dtype=np.int64),
                 np.ascontiguousarray(r, dtype=float), self._bx, self._bP, self._bu,
                 self._bvar, self._bz, self._bmask, self._br, self._bstep, self.dropped)
+
+
+@njit(cache=True)
+def fused_observe(k: int, truth: np.ndarray, angles: np.ndarray, rates: np.ndarray,
+                  fix_noise: np.ndarray, gyro_noise: np.ndarray, a: tuple, s: tuple,
+                  seen: np.ndarray, rows: np.ndarray) -> None:
+    """One control step of the fixes, the odometry and the EKF in one compiled call
+    (:class:`FusedPoseLayer`): take a fix if one is due, predict from the encoders and
+    the gyro, apply the fix that arrives, write the estimate and the pose signals.
+
+    The same operations, in the same order, as
+    :class:`~formation_mj.sensing.sensors.PoseFixes`,
+    :func:`~formation_mj.sensing.sensors.odometry_step`, :meth:`PoseEKF.predict` and
+    :meth:`PoseEKF.fix` one call each (tested bit for bit).
+    """
+    (enc_prev, rate_prev, r, u, var, pend_z, pend_stamp, fix_stamp, x, P, Q0, bx, bP, bu,
+     bvar, bz, bmask, br, bstep, dropped, mask, rvar, std) = a
+    h, resolution, bias, gyro_std, enc_var, period, latency, noisy = s
+    n = x.shape[0]
+    if k % period == 0:  # a fix of the truth, held until it arrives
+        slot = k % pend_z.shape[0]
+        for i in range(n):
+            for c in range(3):
+                if noisy:
+                    pend_z[slot, i, c] = truth[i, c] + fix_noise[i, c] * std[c]
+                else:
+                    pend_z[slot, i, c] = truth[i, c]
+            if noisy:
+                pend_z[slot, i, 2] = wrap1(pend_z[slot, i, 2])
+        pend_stamp[slot] = k
+    if k > 0:
+        odometry_step(angles, rates, gyro_noise, resolution, bias, gyro_std, enc_prev,
+                      rate_prev, r, h, enc_var, u, var)
+        ekf_predict(k, x, P, u, var, Q0, bx, bP, bu, bvar, bmask, bstep)
+    j = k - latency
+    if j >= 0 and j % period == 0:
+        slot = j % pend_z.shape[0]
+        if pend_stamp[slot] == j:
+            ekf_fix(k, x, P, Q0, j, pend_z[slot], mask, rvar, bx, bP, bu, bvar, bz, bmask, br,
+                    bstep, dropped)
+            fix_stamp[:] = j
+    _wrapped(x, seen)
+    pose_rows(seen, truth, fix_stamp, k, h, rows)
+
+
+class FusedPoseLayer:
+    """The EKF path of the sensing layer, one compiled call per step (:func:`fused_observe`).
+
+    Parameters
+    ----------
+    ekf : the filter (its arrays are used in place).
+    fixes : the pose fixes' settings (period, latency, noise, mask, variances).
+    enc0, rate0 : the encoders' and the gyro's first readings, (n, 2) [rad], (n,) [rad/s].
+    resolution, bias, gyro_std, enc_var : the encoders' and the gyro's parameters.
+    wheel_radius : (n,) [m]; h : the control period [s].
+    """
+
+    def __init__(self, ekf: PoseEKF, fixes, enc0: np.ndarray, rate0: np.ndarray,
+                 resolution: float, bias: float, gyro_std: float, enc_var: float,
+                 wheel_radius: np.ndarray, h: float) -> None:
+        n = ekf.n
+        self.n = n
+        std = np.ascontiguousarray(fixes.std, dtype=float)
+        self.noisy = bool(std.any())
+        self.period = fixes.period_steps
+        self.gyro_std = float(gyro_std)
+        ring = fixes.latency_steps + 1
+        self.fix_stamp = np.zeros(n, dtype=np.int64)
+        self._arrays = (
+            np.array(enc0, dtype=float), np.array(rate0, dtype=float),
+            np.ascontiguousarray(wheel_radius, dtype=float), np.zeros((n, 2)), np.zeros((n, 2)),
+            np.zeros((ring, n, 3)), np.full(ring, -1, dtype=np.int64), self.fix_stamp,
+            ekf.x, ekf.P, ekf.Q0, ekf._bx, ekf._bP, ekf._bu, ekf._bvar, ekf._bz, ekf._bmask,
+            ekf._br, ekf._bstep, ekf.dropped,
+            np.ascontiguousarray(fixes.mask, dtype=np.int64), fixes.variances, std)
+        self._scalars = (float(h), float(resolution), float(bias), float(gyro_std),
+                         float(enc_var), int(self.period), int(fixes.latency_steps),
+                         self.noisy)
+        self._zeros3, self._zeros1 = np.zeros((n, 3)), np.zeros(n)
+        self._ekf = ekf
+        self.taken = 0
+
+    def step(self, k: int, truth: np.ndarray, angles: np.ndarray, rates: np.ndarray,
+             noise_rng: np.random.Generator, sensor_rng: np.random.Generator,
+             rows: np.ndarray) -> np.ndarray:
+        """The estimate (n, 3) at step k (a new array); ``rows`` the pose signals."""
+        fix_noise = self._zeros3
+        if k % self.period == 0:
+            self.taken += 1
+            if self.noisy:
+                fix_noise = noise_rng.standard_normal((self.n, 3))
+        gyro_noise = self._zeros1
+        if k > 0 and self.gyro_std > 0.0:
+            gyro_noise = sensor_rng.standard_normal(self.n)
+        seen = np.empty((self.n, 3))
+        fused_observe(k, truth, angles, rates, fix_noise, gyro_noise, self._arrays,
+                      self._scalars, seen, rows)
+        self._ekf.k = k
+        return seen

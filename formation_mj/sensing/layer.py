@@ -49,11 +49,12 @@ import numpy as np
 
 from formation_mj.control.interface import Observation, RobotMetric, Signal
 from formation_mj.scenario import Scenario
+from formation_mj.scenario.params import SCAN_REVIEW_PERIOD_S
 from formation_mj.scenario.sensing_schema import latency_steps, period_steps
 from formation_mj.sensing.comms import Radio, wheel_velocity_into
-from formation_mj.sensing.ekf import PoseEKF
+from formation_mj.sensing.ekf import FusedPoseLayer, PoseEKF
 from formation_mj.sensing.lidar import Scanner, nearest_obstacle_return
-from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, odometry_step, pose_rows
+from formation_mj.sensing.sensors import Encoders, Gyro, PoseFixes, pose_rows
 from formation_mj.world.geometry import FleetGeometry, wrap_angle
 
 #: The layer's signals about the pose the controllers saw.
@@ -137,8 +138,6 @@ class Sensing:
     comms_rng : the stream of the radio's losses.
     """
 
-    #: Scans kept for review (``scans``), one every this many seconds.
-    SCAN_PERIOD_S = 0.1
 
     def __init__(self, sc: Scenario, geometry: FleetGeometry, start: np.ndarray,
                  noise_rng: np.random.Generator, sensor_rng: np.random.Generator,
@@ -163,7 +162,8 @@ class Sensing:
         delay = latency_steps(sc.actuation.latency_s, h, "actuation.latency_s")
         self._queue: deque[np.ndarray] = deque(np.zeros((n, 2)) for _ in range(delay))
         self._ekf: PoseEKF | None = None
-        self._u, self._var, self._velocity = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+        self._fused: FusedPoseLayer | None = None
+        self._velocity = np.empty((n, 2))
         self._r = np.asarray(geometry.wheel_radius, dtype=float)
         if cfg.estimator == "ekf":
             self._encoders = Encoders(cfg.encoders.ticks_per_rev)
@@ -178,7 +178,7 @@ class Sensing:
             self._scanner = Scanner(geometry, li.rays, li.range_m, li.std_m, li.dropout)
             self._lidar_rng = lidar_rng
             self._gap, self._bearing = np.empty(n), np.empty(n)
-            self._scan_every = max(1, round(self.SCAN_PERIOD_S / h))
+            self._scan_every = max(1, round(SCAN_REVIEW_PERIOD_S / h))
         #: (step, ranges (n, R) float32) of the scans kept for review.
         self.scans: list[tuple[int, np.ndarray]] = []
         self._radio: Radio | None = None
@@ -196,9 +196,12 @@ class Sensing:
         if self._ekf is None:
             return
         plant.enable_sensors()
-        self._enc = np.array(self._encoders.read(plant.wheel_angles()), dtype=float)
-        self._rate = np.array(self._gyro.read(plant.yaw_rates(), self._sensor_rng), dtype=float)
-        self._no_noise = np.zeros(self._n)
+        enc = self._encoders
+        gyro = self._gyro
+        self._fused = FusedPoseLayer(
+            self._ekf, self._fixes, enc.read(plant.wheel_angles()),
+            gyro.read(plant.yaw_rates(), self._sensor_rng), enc.resolution, gyro.bias,
+            gyro.noise_std, enc.increment_variance, self._r, self._h)
 
     def observe(self, k: int, truth: np.ndarray, plant: Any, obs: Observation,
                 signals: np.ndarray) -> None:
@@ -208,28 +211,17 @@ class Sensing:
             obs.pose = truth
             self._perceive(k, truth, truth, obs, signals)
             return
+        if self._fused is not None:  # the EKF: fixes, odometry, filter in one call
+            self._seen = self._fused.step(k, truth, plant.wheel_angles(), plant.yaw_rates(),
+                                          self._noise_rng, self._sensor_rng, signals)
+            obs.pose = self._seen
+            self._perceive(k, truth, self._seen, obs, signals)
+            return
         fixes = self._fixes
         fixes.sample(k, truth, self._noise_rng)
-        arrived = fixes.deliver(k)
-        ekf = self._ekf
-        if ekf is not None:
-            if k > 0:
-                gyro = self._gyro
-                noise = (self._sensor_rng.standard_normal(self._n) if gyro.noise_std > 0.0
-                         else self._no_noise)
-                odometry_step(plant.wheel_angles(), plant.yaw_rates(), noise,
-                              self._encoders.resolution, gyro.bias, gyro.noise_std, self._enc,
-                              self._rate, self._r, self._h, self._encoders.increment_variance,
-                              self._u, self._var)
-                ekf.predict(self._u, self._var)
-            for fix in arrived:
-                ekf.fix(fix.stamp, fix.z, fix.mask, fix.r)
-                self._fix_stamp.fill(fix.stamp)  # every robot is fixed at once
-            self._seen = ekf.pose
-        else:
-            for fix in arrived:
-                self._seen = fix.z
-                self._fix_stamp[:] = fix.stamp
+        for fix in fixes.deliver(k):
+            self._seen = fix.z
+            self._fix_stamp[:] = fix.stamp
         obs.pose = self._seen
         pose_rows(self._seen, truth, self._fix_stamp, k, self._h, signals)
         self._perceive(k, truth, self._seen, obs, signals)
@@ -281,7 +273,8 @@ class Sensing:
         out: dict[str, Any] = {
             "estimator": cfg.estimator, "obstacles": cfg.obstacles,
             "neighbours": cfg.neighbours, "path_sampling": cfg.sampling,
-            "pose_fixes_taken": self._fixes.taken,
+            "pose_fixes_taken": (self._fixes.taken if self._fused is None
+                                 else self._fused.taken),
         }
         if self._ekf is not None:
             out["pose_fixes_dropped"] = int(self._ekf.dropped.sum())

@@ -186,6 +186,16 @@ class PoseFixes:
         self.taken = 0
 
     @property
+    def std(self) -> np.ndarray:
+        """Noise standard deviations (3,) of x, y [m] and φ [rad] (0 where not measured)."""
+        return self._std.copy()
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(n,) which components every fix measures (bits: 1 x, 2 y, 4 φ)."""
+        return self._mask.copy()
+
+    @property
     def variances(self) -> np.ndarray:
         """Measurement variances (n, 3) the fixes carry (R of the EKF)."""
         return self._r.copy()

@@ -45,6 +45,11 @@ Keys written by ``--json`` (see README "Performance"):
     on the paper scenario and the N = 3 and 100 scaling cases: ``ratio``
     (closed loop over bare physics, its spread) and ``sensing_us_per_step``,
     the layer's own wall time per control step.
+``lidar_methods`` (with ``--lidar``)
+    The planar scan three ways — MuJoCo ``rangefinder`` sensors, one
+    ``mj_multiRay`` per robot, the analytic scan — at N = 3, 10, 30, 100 and
+    60, 180, 360 rays: µs per control period and their agreement
+    (:mod:`formation_mj.tools.bench_lidar`).
 ``jit_warmup_s``
     The process's first (short) simulate, before any repetition: loading
     the numba-compiled kernels from their cache, or compiling them on a
@@ -540,6 +545,10 @@ def print_table(r: dict[str, Any]) -> None:
         t.add_row(f"sensing {v['case']} {v['scenario']}: ratio (spread), layer us/step",
                   f"{v['ratio']:.2f} ({v['ratio_spread'][0]:.2f}-{v['ratio_spread'][1]:.2f}),"
                   f" {v['sensing_us_per_step']:.0f}", f"<= {v['target']:g}")
+    for v in r.get("lidar_methods", []):
+        t.add_row(f"lidar N={v['n_robots']} R={v['rays']}: rangefinder / multiRay / "
+                  f"analytic us", f"{v['rangefinder_extra_us']:.0f} / {v['multiray_us']:.0f} / "
+                  f"{v['analytic_us']:.0f}", "")
     for c in r["controllers"]:
         if "error" in c:
             t.add_row(f"controller {c['controller']}", "error", c["error"][:40])
@@ -560,6 +569,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json:  # before the benchmark runs
         check_output_file(args.json, args.overwrite, "--json", is_our_json)
     result = run_bench(quick=args.quick)
+    if args.lidar:
+        from formation_mj.tools.bench_lidar import lidar_methods
+
+        result["lidar_methods"] = (lidar_methods((3,), (60, 180), budget_s=0.1, reps=2)
+                                   if args.quick else
+                                   lidar_methods((3, 10, 30, 100), (60, 180, 360)))
     print_table(result)
     if args.json:
         atomic_write(Path(args.json), (json.dumps(result, indent=2) + "\n").encode())
@@ -573,4 +588,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--quick", action="store_true", help="reduced version (< 30 s)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace --json FILE even if formation-mj did not write it")
+    p.add_argument("--lidar", action="store_true",
+                   help="also measure the planar scan three ways (rangefinder sensors, "
+                        "mj_multiRay, the analytic scan) at N = 3-100 and 60-360 rays "
+                        "(minutes; key lidar_methods)")
     p.set_defaults(func=cmd_bench)
