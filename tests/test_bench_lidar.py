@@ -11,7 +11,7 @@ def test_rangefinders_multiray_and_the_analytic_scan_agree():
     # MuJoCo's rangefinder sensors, its mj_multiRay and the analytic ray-circle scan
     # see the same returns (the chassis' sub-micrometre resting sink aside)
     assert row["same_misses"] and row["hits"] > 10
-    assert row["max_range_difference_m"] < 1e-6
+    assert row["max_range_difference_m"] < 1e-9
     for key in ("bare_period_us", "multiray_us", "analytic_us"):
         assert row[key] > 0.0
     assert row["rangefinder_over_multiray"] == row["rangefinder_extra_us"] / row["multiray_us"]

@@ -107,9 +107,9 @@ def test_scanner_equals_mujoco_multiray(n):
     np.testing.assert_array_equal(np.isfinite(got), np.isfinite(expected))
     hit = np.isfinite(expected)
     assert hit.mean() > 0.05
-    # MuJoCo casts from the lidar site, the analytic scan from the pose: the
-    # same point up to the resting sink of the chassis (sub-micrometre).
-    np.testing.assert_allclose(got[hit], expected[hit], rtol=0, atol=1e-6)
+    # MuJoCo casts from the lidar site, the analytic scan from the pose: the same
+    # point in the plane (measured: 1e-13 m at most)
+    np.testing.assert_allclose(got[hit], expected[hit], rtol=0, atol=1e-9)
 
 
 def test_noise_and_dropout_are_seeded(scene):

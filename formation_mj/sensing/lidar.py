@@ -7,13 +7,13 @@ is an upright cylinder — the obstacles and the other robots' bumpers — so
 :class:`Scanner` intersects the rays with those circles exactly, in numba,
 from the true poses (the robot's own bumper is skipped, as a real scanner's
 mount hides it). It is the scan MuJoCo's ``mj_multiRay`` gives on the
-compiled scene, to 1e-9 m (:class:`MultiRayScanner`, the reference
+compiled scene, to 1e-13 m (:class:`MultiRayScanner`, the reference
 ``tests/test_sensing_lidar.py`` holds it against), and works on the ideal
-plant too. It costs far less: per control step (2-core VM, 180 rays)
-26 µs against 207 µs for ``mj_multiRay`` at N = 3, 366 µs against 65.8 ms at
-N = 100; MuJoCo ``rangefinder`` sensors cost another 2.5-10.6× the
-``mj_multiRay`` scan, because MuJoCo evaluates sensors at every physics step
-(docs/sensing.md).
+plant too. It costs far less (``formation-mj bench --lidar``, 2-core VM,
+180 rays, µs per control period): 8 against 146 for ``mj_multiRay`` at
+N = 3, 313 against 63 524 at N = 100; MuJoCo ``rangefinder`` sensors cost
+2.0-5.4× the ``mj_multiRay`` scan, because MuJoCo evaluates sensors at every
+physics step (docs/sensing.md).
 
 Noise: each range gets N(0, std²), clipped to [0, range]; a ray returns
 nothing (``nan``) with probability ``dropout``; no return within the range is
