@@ -218,7 +218,10 @@ def test_the_shipped_leaderboard_loads():
     assert board.plants == ("mujoco", "kinematic") and board.seeds == (0, 1)
     doc = board.to_json()
     na = {(board.configs[c].label, board.scenarios[s].name) for c, s, _ in board.not_applicable}
-    assert na == {("orca", "paper-sensing"), ("orca + cbf", "paper-sensing")}
+    # orca (and go_to_slot, when installed) read neither the scan nor the radio
+    assert {("orca", "paper-sensing"), ("orca + cbf", "paper-sensing")} <= na
+    assert {s for _, s in na} == {"paper-sensing"}
+    assert not [c for c, _ in na if c.startswith("cosic2013")]
     assert len(doc["runs"]) == (len(board.configs) * len(board.scenarios) - len(na)) * 2 * 2
     json.dumps(doc)
 

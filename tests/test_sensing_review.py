@@ -85,7 +85,7 @@ def test_rrd_has_the_estimate_the_scan_points_and_the_drops(run_dir):
         assert f"/world/robots/{name}/scan" in entities
     text = []
     for c in reader.stream(store=reader.recordings()[0]):
-        if c.entity_path == "/events":
+        if c.entity_path == "/comms/drops":
             batch = c.to_record_batch()
             col = next(n for n in batch.schema.names if n.endswith(":text"))
             text += [v[0] for v in batch.column(col).to_pylist() if v]

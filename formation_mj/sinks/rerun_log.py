@@ -30,8 +30,9 @@ Entity paths (``<name>`` is ``leader``, ``follower1`` ...):
 ``world/mode``                      Points3D per step: label above the leader, the mode
 ``world/contacts``                  Points3D per contact event at its start: the point
                                     of deepest penetration, labelled pair and depth
-``events``                          TextLog: mode switches, contacts and lost
-                                    broadcasts (``neighbours = "comms"``, DEBUG)
+``events``                          TextLog: mode switches and contacts
+``comms/drops``                     TextLog: every lost broadcast, naming the senders
+                                    (``neighbours = "comms"``)
 ``plots/x|y|phi/<name>``            Scalars per step: [actual, reference] (Fig. 5)
 ``plots/tracking_error/<name>``     Scalars per step: |e_z| [m]
 ``plots/wheels/<name>``             Scalars per step: commanded and actual left/right
@@ -333,9 +334,6 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any],
                              colors=np.tile([220, 0, 0], (len(events), 1)),
                              radii=np.full(len(events), 0.05)))
     log = [(float(m["t"]), f"mode → {m['to']}", "INFO") for m in metrics.get("mode_switches", [])]
-    h = prep.scenario.control.control_period
-    log += [(k * h, "broadcast lost: " + ", ".join(g.robot_names[j] for j in lost), "DEBUG")
-            for k, lost in r.drops]
     log += [(float(e["t_start"]),
              f"contact {e['a']}–{e['b']} {e['t_start']:.3f}-{e['t_end']:.3f} s, "
              f"max depth {1000 * e['max_penetration_m']:.1f} mm", "WARN") for e in events]
@@ -346,6 +344,13 @@ def _log_temporal(rec: Any, prep: Prepared, r: Record, metrics: dict[str, Any],
         rec.send_columns("events", indexes=[_time([e[0] for e in log])],
                          columns=rr.TextLog.columns(text=[e[1] for e in log],
                                                     level=[e[2] for e in log]))
+    if r.drops:  # the radio's lost broadcasts: a log of their own (not to drown the events)
+        h = prep.scenario.control.control_period
+        rec.send_columns("comms/drops", indexes=[_time([k * h for k, _ in r.drops])],
+                         columns=rr.TextLog.columns(
+                             text=["broadcast lost: " + ", ".join(g.robot_names[j] for j in lost)
+                                   for _, lost in r.drops],
+                             level=["WARN"] * len(r.drops)))
     # Time series (Figs. 5, 6 and the controller).
     wmax = g.wheel_speed_max
     for i, name in enumerate(g.robot_names):
