@@ -61,16 +61,25 @@ KEYS = (
     "noise.payload_mass", "noise.leader.friction",
     "safety.filter", "safety.cbf.gamma", "safety.cbf.safety_distance", "safety.cbf.order",
     "safety.cbf.wheel_accel_max", "safety.cbf.solver",
+    "sensing.estimator", "sensing.obstacles", "sensing.neighbours", "sensing.path_sampling",
+    "sensing.pose.std_m", "sensing.pose.rate_hz", "sensing.pose.latency_s",
+    "sensing.pose.heading", "sensing.encoders.ticks_per_rev", "sensing.gyro.std_rad_s",
+    "sensing.ekf.q_xy", "sensing.lidar.rays", "sensing.lidar.range_m", "sensing.lidar.dropout",
+    "comms.rate_hz", "comms.latency_s", "comms.loss", "actuation.latency_s",
     "expect.max_robot_robot_contacts", "expect.reach_goal_within_s", "expect.follower1",
+    "expect.max_pose_error_m", "sensing.bogus",
     "bogus", "path.bogus", "control.bogus", "safety.bogus", "noise.bogus",
 )
 WORDS = ("cosic2013", "orca", "cbf", "none", "smooth", "paper", "clip", "scale", "mujoco",
-         "kinematic", "model", "gi", "osqp", "go_to_slot", "x")
+         "kinematic", "model", "gi", "osqp", "go_to_slot", "x", "ekf", "lidar", "comms",
+         "truth", "map", "progress", "distance")
 JUNK = ("[[[", "{a=", "=", "", "[1, 2", '"unterminated', "[" * 40 + "]" * 40, "{}", "[]")
 LINES = ("[control]", "x = 1", "duration = -1", "[[followers]]", "name = 5",
          '[safety]\nfilter = "cbf"', "[noise]\nposition_std = 0.005", "\x00", "duration = nan",
          "[expect]\nmax_robot_robot_contacts = 0", "[[obstacles]]\ncenter = [0.5, 0.0]\n"
-         "radius = 0.1", '[control]\ncontroller = "orca"', "[path]")
+         "radius = 0.1", '[control]\ncontroller = "orca"', "[path]",
+         '[sensing]\nestimator = "ekf"\nobstacles = "lidar"', "[comms]\nrate_hz = 20",
+         '[sensing]\nneighbours = "comms"')
 
 
 def _float(x: float) -> str:

@@ -18,6 +18,7 @@ from typing import Any
 
 from formation_mj.scenario.params import (
     ESTIMATORS,
+    MAX_DURATION_S,
     NEIGHBOUR_SOURCES,
     OBSTACLE_SOURCES,
     ActuationConfig,
@@ -85,10 +86,14 @@ def period_steps(rate_hz: float | None, period: float, key: str) -> int:
     Raises
     ------
     Invalid
-        1 / rate_hz is shorter than the control period or not a whole number of them.
+        1 / rate_hz is shorter than the control period, not a whole number of them, or
+        longer than the longest run.
     """
     if rate_hz is None:
         return 1
+    if 1.0 / rate_hz > MAX_DURATION_S:
+        raise Invalid(key, f"{rate_hz:g} Hz is slower than one per {MAX_DURATION_S:g} s (the "
+                      f"longest run)")
     ratio = 1.0 / (rate_hz * period)
     whole = round(ratio)
     if whole < 1:
