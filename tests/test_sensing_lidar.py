@@ -14,7 +14,7 @@ from formation_mj.sensing.lidar import (
     ray_angles,
 )
 from formation_mj.simulation import prepare
-from formation_mj.tools.bench import scaling_scenario
+from formation_mj.tools.scaling import scaling_scenario
 
 #: Three robots among two obstacles; the third robot looks at the first.
 SCENE = """\

@@ -1,7 +1,7 @@
 """``formation-mj bench --lidar``: which planar scan is cheapest, measured.
 
 Three ways to give every robot a 360° planar scan of R rays, on the bench's
-scaling scenes (:func:`formation_mj.tools.bench.scaling_scenario`: a leader
+scaling scenes (:func:`formation_mj.tools.scaling.scaling_scenario`: a leader
 and N − 1 followers in a grid among 2N cylinders), robots driving at 5 rad/s
 on both wheels, 5 physics steps per 10 ms control period:
 
@@ -42,7 +42,7 @@ SUBSTEPS = 5
 def _scene(n: int):
     """(spec, robot names, geometry) of the scaling scene with ``n`` robots."""
     from formation_mj.simulation import prepare
-    from formation_mj.tools.bench import scaling_scenario
+    from formation_mj.tools.scaling import scaling_scenario
     from formation_mj.world.scene import build_scene
 
     sc = scaling_scenario(n, 20.0)
