@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import math
 import os
 import signal
@@ -66,23 +65,20 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from formation_mj.scenario import PLANTS, ScenarioError, library, parse_scenario, registry
+from formation_mj.scenario import ScenarioError, library, parse_scenario, registry
 from formation_mj.scenario.params import NO_FILTER
 from formation_mj.scenario.schema import parse_toml, read_text_file
+from formation_mj.scenario.validation import type_name
 from formation_mj.tools.outputs import atomic_write
-from formation_mj.tools.signals import StopFlag
 from formation_mj.tools.sweep import (
-    STATUSES,
-    Bar,
     dask_client,
     default_workers,
-    execute,
     flatten_metrics,
-    read_parts,
+    open_batch_dir,
     results_table,
-    write_results,
+    run_batch,
 )
-from formation_mj.tools.sweep_spec import RESERVED_KEYS, run_key
+from formation_mj.tools.sweep_spec import RESERVED_KEYS, flatten_table, plants_and_seeds, run_key
 
 #: Top-level keys of a leaderboard file.
 BOARD_KEYS: tuple[str, ...] = ("controllers", "safety", "scenarios", "plants", "seeds", "set")
@@ -209,27 +205,12 @@ class Leaderboard:
         }
 
 
-def _type_name(v: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string",
-            list: "array", dict: "table"}.get(type(v), type(v).__name__)
-
-
-def _flatten(raw: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
-    out: list[tuple[str, Any]] = []
-    for k, v in raw.items():
-        if isinstance(v, dict):
-            out.extend(_flatten(v, f"{prefix}{k}."))
-        else:
-            out.append((f"{prefix}{k}", v))
-    return out
-
-
 def _overrides(src: str, where: str, raw: Any) -> tuple[tuple[str, Any], ...]:
     """A ``set`` table as (dotted key, value) pairs, the board's own keys refused."""
     if not isinstance(raw, dict):
         raise ScenarioError(src, where, f"expected a table of dotted scenario keys, got "
-                            f"{_type_name(raw)} {raw!r}")
-    pairs = _flatten(raw)
+                            f"{type_name(raw)} {raw!r}")
+    pairs = flatten_table(raw)
     for key, value in pairs:
         if key in BOARD_SET_KEYS:
             raise ScenarioError(src, f"{where}.{key}", "set by the leaderboard itself "
@@ -249,7 +230,7 @@ def _entries(src: str, raw: dict[str, Any], key: str, kind: str,
         raise ScenarioError(src, key, "required key is missing")
     if not isinstance(items, list) or not items:
         raise ScenarioError(src, key, f"expected a non-empty array of names or tables, got "
-                            f"{_type_name(items)} {items!r}")
+                            f"{type_name(items)} {items!r}")
     known = registry.names(kind)
     out: list[Entry] = []
     for i, item in enumerate(items):
@@ -258,7 +239,7 @@ def _entries(src: str, raw: dict[str, Any], key: str, kind: str,
             item = {"name": item}
         if not isinstance(item, dict):
             raise ScenarioError(src, where, f"expected a name or a table, got "
-                                f"{_type_name(item)} {item!r}")
+                                f"{type_name(item)} {item!r}")
         for k in item:
             if k not in ENTRY_KEYS:
                 raise ScenarioError(src, f"{where}.{k}", f"unknown key (known keys here: "
@@ -266,11 +247,11 @@ def _entries(src: str, raw: dict[str, Any], key: str, kind: str,
         name = item.get("name")
         if not isinstance(name, str) or not name:
             raise ScenarioError(src, f"{where}.name", f"expected a registered name, got "
-                                f"{_type_name(name)} {name!r}")
+                                f"{type_name(name)} {name!r}")
         optional = item.get("optional", False)
         if not isinstance(optional, bool):
             raise ScenarioError(src, f"{where}.optional", f"expected true or false, got "
-                                f"{_type_name(optional)} {optional!r}")
+                                f"{type_name(optional)} {optional!r}")
         if not (name in known or (kind == registry.SAFETY and name == NO_FILTER)):
             if optional:
                 left_out.append((f"{key} {name}", "not registered here (see "
@@ -282,7 +263,7 @@ def _entries(src: str, raw: dict[str, Any], key: str, kind: str,
         label = item.get("label", name)
         if not isinstance(label, str) or not label.strip():
             raise ScenarioError(src, f"{where}.label", f"expected a non-empty string, got "
-                                f"{_type_name(label)} {label!r}")
+                                f"{type_name(label)} {label!r}")
         out.append(Entry(name, label.strip(), _overrides(src, f"{where}.set",
                                                           item.get("set", {}))))
     if not out:
@@ -296,7 +277,7 @@ def _scenario_files(src: str, raw: dict[str, Any]) -> list[BoardScenario]:
         raise ScenarioError(src, "scenarios", "required key is missing")
     if not isinstance(items, list) or not items or not all(isinstance(x, str) for x in items):
         raise ScenarioError(src, "scenarios", f"expected a non-empty array of files or "
-                            f"folders, got {_type_name(items)} {items!r}")
+                            f"folders, got {type_name(items)} {items!r}")
     base = Path(src).parent
     files: list[Path] = []
     for i, item in enumerate(items):
@@ -331,34 +312,6 @@ def _scenario_files(src: str, raw: dict[str, Any]) -> list[BoardScenario]:
     return out
 
 
-def _plants_seeds(src: str, raw: dict[str, Any]) -> tuple[tuple[str, ...], tuple[int, ...]]:
-    plants = raw.get("plants", ["mujoco"])
-    if (not isinstance(plants, list) or not plants
-            or not all(isinstance(x, str) for x in plants)):
-        raise ScenarioError(src, "plants", f"expected a non-empty array of plant names, got "
-                            f"{_type_name(plants)} {plants!r}")
-    for x in plants:
-        if x not in PLANTS:
-            raise ScenarioError(src, "plants", f"unknown plant {x!r} (known: "
-                                f"{', '.join(PLANTS)})")
-    if len(set(plants)) != len(plants):
-        raise ScenarioError(src, "plants", f"duplicate plant in {plants!r}")
-    seeds = raw.get("seeds", 1)
-    if isinstance(seeds, int) and not isinstance(seeds, bool):
-        if not 1 <= seeds <= MAX_RUNS:
-            raise ScenarioError(src, "seeds", f"must be in 1..{MAX_RUNS} (the number of "
-                                f"seeds), got {seeds}")
-        return tuple(plants), tuple(range(seeds))
-    if (isinstance(seeds, list) and seeds and len(seeds) <= MAX_RUNS
-            and all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**63
-                    for s in seeds)):
-        if len(set(seeds)) != len(seeds):
-            raise ScenarioError(src, "seeds", f"duplicate seed in {seeds!r}")
-        return tuple(plants), tuple(seeds)
-    raise ScenarioError(src, "seeds", f"expected a count >= 1 or a non-empty array of "
-                        f"distinct integers >= 0, got {_type_name(seeds)} {seeds!r}")
-
-
 def load_leaderboard(path: str | Path) -> Leaderboard:
     """Read and validate a leaderboard file (see the module docstring).
 
@@ -382,7 +335,7 @@ def load_leaderboard(path: str | Path) -> Leaderboard:
     controllers = _entries(src, raw, "controllers", registry.CONTROLLER, left_out)
     filters = _entries(src, raw, "safety", registry.SAFETY, left_out)
     scenarios = _scenario_files(src, raw)
-    plants, seeds = _plants_seeds(src, raw)
+    plants, seeds = plants_and_seeds(src, raw)
     fixed = _overrides(src, "set", raw.get("set", {}))
     configs = tuple(Config(i, c, f) for i, (c, f) in
                     enumerate((c, f) for c in controllers for f in filters))
@@ -682,49 +635,21 @@ def run_leaderboard(board: Leaderboard, out_dir: str | Path, workers: int | None
     starts afresh; the parts of finished runs are kept, so an interrupted
     board resumes where it stopped.
     """
-    import shutil
-
-    from formation_mj.tools.outputs import check_output_dir, write_marker
+    from formation_mj.tools.outputs import write_marker
 
     t0 = time.perf_counter()
-    out = check_output_dir(Path(out_dir), overwrite, inputs=board.inputs, kind="leaderboard")
-    if overwrite and out.exists():
-        shutil.rmtree(out)
-    runs = board.runs()
-    result = BoardResult(out, runs)
-    parts = out / "parts"
-    parts.mkdir(parents=True, exist_ok=True)
-    for stale in parts.glob(".*.tmp"):
-        stale.unlink(missing_ok=True)
-    atomic_write(out / "leaderboard.json",
-                 (json.dumps(board.to_json(), indent=2, allow_nan=False) + "\n").encode())
-    outcomes = read_parts(parts, runs)
-    result.skipped = [r.run_id for r in runs if r.key in outcomes]
-    todo = [r for r in runs if r.key not in outcomes]
-    counts = {s: 0 for s in STATUSES}
-    for o in outcomes.values():
-        counts[o["status"]] += 1
-    bar = Bar(len(runs), counts, enabled=progress and bool(todo), title="leaderboard")
-    stop = StopFlag()
+    out = open_batch_dir(out_dir, overwrite, board.inputs, "leaderboard")
+    result = BoardResult(out, board.runs())
 
     def task(r: BoardRun) -> tuple[Any, ...]:
         sc = board.scenarios[r.scenario]
         return sc.text, str(sc.path), r.plant, r.overrides
 
-    try:
-        with stop.armed():
-            if todo and stop.signum is None and client is not None:
-                execute(client, todo, task, parts, outcomes, result, bar, stop)
-            elif todo and stop.signum is None:
-                with dask_client(workers, scheduler) as own:
-                    execute(own, todo, task, parts, outcomes, result, bar, stop)
-            result.interrupted = stop.signum
-    finally:
-        bar.close()
-        rows = [make_row(board, r, outcomes[r.key]) for r in runs if r.key in outcomes]
-        result.rows = rows
-        result.counts = {s: sum(1 for r in rows if r["status"] == s) for s in STATUSES}
-        write_results(out, results_table(rows, CONFIG_COLUMNS, id_columns=ID_COLUMNS))
+    rows = run_batch("leaderboard", out, board.to_json(), result, task,
+                     lambda r, o: make_row(board, r, o),
+                     lambda rows: results_table(rows, CONFIG_COLUMNS, id_columns=ID_COLUMNS),
+                     workers, scheduler, progress, client)
+    result.rows = rows
     if result.interrupted is None:
         write_report(out, board, rows)
     write_marker(out, "leaderboard")

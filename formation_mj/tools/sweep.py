@@ -419,6 +419,66 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         cluster.close()
 
 
+def open_batch_dir(out_dir: str | Path, overwrite: bool, inputs: Sequence[Path],
+                   kind: str) -> Path:
+    """The output folder of a sweep or a leaderboard: checked
+    (:func:`formation_mj.tools.outputs.check_output_dir`; a folder of the same
+    ``kind`` is resumed) and, with ``overwrite``, emptied."""
+    from formation_mj.tools.outputs import check_output_dir
+
+    out = check_output_dir(Path(out_dir), overwrite, inputs=inputs, kind=kind)
+    if overwrite and out.exists():
+        shutil.rmtree(out)
+    return out
+
+
+def run_batch(kind: str, out: Path, spec: Mapping[str, Any], result: Any,
+              task: Callable[[Any], tuple[Any, ...]],
+              row: Callable[[Any, Mapping[str, Any]], dict[str, Any]],
+              table: Callable[[list[dict[str, Any]]], Any], workers: int | None,
+              scheduler: str | None, progress: bool, client: Any) -> list[dict[str, Any]]:
+    """What a sweep and a leaderboard share: run every run of ``result.runs`` without a
+    part in ``out/parts``, on dask, and write ``results.parquet``.
+
+    ``spec`` is written to ``out/<kind>.json``; ``task(run)`` gives a run's
+    (scenario text, its path, plant, overrides); ``row(run, outcome)`` its
+    results row; ``table(rows)`` the results table. ``result`` (a
+    :class:`SweepResult`-like record) gets ``skipped``, ``executed``,
+    ``counts`` and ``interrupted``. SIGINT/SIGTERM stop the batch after the
+    runs in flight (``result.interrupted``); the rows of every run with an
+    outcome are returned and written however it ends.
+    """
+    runs = result.runs
+    parts = out / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    for stale in parts.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+    atomic_write(out / f"{kind}.json",
+                 (json.dumps(spec, indent=2, allow_nan=False) + "\n").encode())
+    outcomes = read_parts(parts, runs)
+    result.skipped = [r.run_id for r in runs if r.key in outcomes]
+    todo = [r for r in runs if r.key not in outcomes]
+    counts = {s: 0 for s in STATUSES}
+    for o in outcomes.values():
+        counts[o["status"]] += 1
+    bar = Bar(len(runs), counts, enabled=progress and bool(todo), title=kind)
+    stop = StopFlag()
+    try:
+        with stop.armed():
+            if todo and stop.signum is None and client is not None:
+                execute(client, todo, task, parts, outcomes, result, bar, stop)
+            elif todo and stop.signum is None:
+                with dask_client(workers, scheduler) as own:
+                    execute(own, todo, task, parts, outcomes, result, bar, stop)
+            result.interrupted = stop.signum
+    finally:
+        bar.close()
+        rows = [row(r, outcomes[r.key]) for r in runs if r.key in outcomes]
+        result.counts = {s: sum(1 for r in rows if r["status"] == s) for s in STATUSES}
+        write_results(out, table(rows))
+    return rows
+
+
 def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
               scheduler: str | None = None, progress: bool = False,
               report: bool = True, client: Any = None,
@@ -451,44 +511,18 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
         What ran; :attr:`SweepResult.interrupted` is set after SIGINT/SIGTERM
         (``results.parquet`` then holds the runs finished so far).
     """
-    from formation_mj.tools.outputs import check_output_dir, write_marker
+    from formation_mj.tools.outputs import write_marker
 
     t0 = time.perf_counter()
-    out = check_output_dir(Path(out_dir), overwrite, inputs=sweep.inputs, kind="sweep")
-    if overwrite and out.exists():
-        shutil.rmtree(out)
-    runs = sweep.runs()
-    result = SweepResult(out, runs)
-    parts = out / "parts"
-    parts.mkdir(parents=True, exist_ok=True)
-    for stale in parts.glob(".*.tmp"):
-        stale.unlink(missing_ok=True)
-    atomic_write(out / "sweep.json",
-                 (json.dumps(sweep.to_json(), indent=2, allow_nan=False) + "\n").encode())
-    outcomes = read_parts(parts, runs)
-    result.skipped = [r.run_id for r in runs if r.key in outcomes]
-    todo = [r for r in runs if r.key not in outcomes]
-    counts = {s: 0 for s in STATUSES}
-    for o in outcomes.values():
-        counts[o["status"]] += 1
-    bar = Bar(len(runs), counts, enabled=progress and bool(todo))
-    stop = StopFlag()
-    try:
-        with stop.armed():
-            def task(r: RunSpec) -> tuple[Any, ...]:
-                return sweep.scenario_text, str(sweep.scenario_path), r.plant, r.overrides
+    out = open_batch_dir(out_dir, overwrite, sweep.inputs, "sweep")
+    result = SweepResult(out, sweep.runs())
 
-            if todo and stop.signum is None and client is not None:
-                execute(client, todo, task, parts, outcomes, result, bar, stop)
-            elif todo and stop.signum is None:
-                with dask_client(workers, scheduler) as own:
-                    execute(own, todo, task, parts, outcomes, result, bar, stop)
-            result.interrupted = stop.signum
-    finally:
-        bar.close()
-        rows = [make_row(r, outcomes[r.key]) for r in runs if r.key in outcomes]
-        result.counts = {s: sum(1 for r in rows if r["status"] == s) for s in STATUSES}
-        write_results(out, results_table(rows, sweep.grid_keys))
+    def task(r: RunSpec) -> tuple[Any, ...]:
+        return sweep.scenario_text, str(sweep.scenario_path), r.plant, r.overrides
+
+    rows = run_batch("sweep", out, sweep.to_json(), result, task, make_row,
+                     lambda rows: results_table(rows, sweep.grid_keys), workers, scheduler,
+                     progress, client)
     if report and result.interrupted is None:
         from formation_mj.tools.sweep_report import write_report
 

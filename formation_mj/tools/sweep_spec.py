@@ -21,6 +21,7 @@ from typing import Any
 
 from formation_mj.scenario import PLANTS, ScenarioError, parse_scenario
 from formation_mj.scenario.schema import parse_toml, read_text_file
+from formation_mj.scenario.validation import type_name
 
 #: Bumped when the meaning of a part file changes (it is part of the run key).
 PART_FORMAT = 1
@@ -143,18 +144,13 @@ def run_key(scenario_sha256: str, plant: str, overrides: Sequence[tuple[str, Any
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-def _type_name(v: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string",
-            list: "array", dict: "table"}.get(type(v), type(v).__name__)
-
-
-def _flatten_table(raw: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+def flatten_table(raw: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     """``{"a": {"b": 1}}`` → ``[("a.b", 1)]``: bare TOML dotted keys nest tables."""
     out: list[tuple[str, Any]] = []
     for k, v in raw.items():
         key = f"{prefix}{k}"
         if isinstance(v, dict):
-            out.extend(_flatten_table(v, f"{key}."))
+            out.extend(flatten_table(v, f"{key}."))
         else:
             out.append((key, v))
     return out
@@ -166,6 +162,41 @@ def _finite_values(v: Any) -> bool:
     if isinstance(v, list):
         return all(_finite_values(x) for x in v)
     return True
+
+
+#: Most seeds a sweep or a leaderboard file may name.
+MAX_SEEDS = 100_000
+
+
+def plants_and_seeds(src: str, raw: Mapping[str, Any]
+                     ) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    """A batch file's ``plants`` (default ``["mujoco"]``) and ``seeds`` (a count, default
+    1, or an array of distinct integers >= 0), validated; errors name ``src`` and the key."""
+    plants = raw.get("plants", ["mujoco"])
+    if (not isinstance(plants, list) or not plants
+            or not all(isinstance(x, str) for x in plants)):
+        raise ScenarioError(src, "plants", f"expected a non-empty array of plant names, "
+                            f"got {type_name(plants)} {plants!r}")
+    for x in plants:
+        if x not in PLANTS:
+            raise ScenarioError(src, "plants", f"unknown plant {x!r} (known: "
+                                f"{', '.join(PLANTS)})")
+    if len(set(plants)) != len(plants):
+        raise ScenarioError(src, "plants", f"duplicate plant in {plants!r}")
+    seeds = raw.get("seeds", 1)
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        if not 1 <= seeds <= MAX_SEEDS:
+            raise ScenarioError(src, "seeds", f"must be >= 1 (the number of seeds, which "
+                                f"must be in 1..{MAX_SEEDS}), got {seeds}")
+        return tuple(plants), tuple(range(seeds))
+    if (isinstance(seeds, list) and seeds and len(seeds) <= MAX_SEEDS
+            and all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x < 2**63
+                    for x in seeds)):
+        if len(set(seeds)) != len(seeds):
+            raise ScenarioError(src, "seeds", f"duplicate seed in {seeds!r}")
+        return tuple(plants), tuple(seeds)
+    raise ScenarioError(src, "seeds", f"expected a count >= 1 or a non-empty array of "
+                        f"distinct integers >= 0, got {type_name(seeds)} {seeds!r}")
 
 
 def load_sweep(path: str | Path) -> Sweep:
@@ -192,41 +223,14 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ScenarioError(src, "scenario", "required key is missing")
     if not isinstance(raw["scenario"], str) or not raw["scenario"]:
         raise ScenarioError(src, "scenario", f"expected a file name (string), got "
-                            f"{_type_name(raw['scenario'])} {raw['scenario']!r}")
+                            f"{type_name(raw['scenario'])} {raw['scenario']!r}")
     scenario_path = Path(os.path.normpath(p.parent / raw["scenario"]))
     try:
         text = read_text_file(scenario_path)
     except ScenarioError as exc:
         raise ScenarioError(src, "scenario", f"{scenario_path}: {exc.problem}") from None
 
-    plants = raw.get("plants", ["mujoco"])
-    if (not isinstance(plants, list) or not plants
-            or not all(isinstance(x, str) for x in plants)):
-        raise ScenarioError(src, "plants", f"expected a non-empty array of plant names, "
-                            f"got {_type_name(plants)} {plants!r}")
-    for x in plants:
-        if x not in PLANTS:
-            raise ScenarioError(src, "plants", f"unknown plant {x!r} (known: "
-                                f"{', '.join(PLANTS)})")
-    if len(set(plants)) != len(plants):
-        raise ScenarioError(src, "plants", f"duplicate plant in {plants!r}")
-
-    seeds_raw = raw.get("seeds", 1)
-    if isinstance(seeds_raw, int) and not isinstance(seeds_raw, bool):
-        if seeds_raw < 1:
-            raise ScenarioError(src, "seeds", f"must be >= 1 (the number of seeds), "
-                                f"got {seeds_raw}")
-        seeds = tuple(range(seeds_raw))
-    elif (isinstance(seeds_raw, list) and seeds_raw
-          and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
-                  for s in seeds_raw)):
-        if len(set(seeds_raw)) != len(seeds_raw):
-            raise ScenarioError(src, "seeds", f"duplicate seed in {seeds_raw!r}")
-        seeds = tuple(seeds_raw)
-    else:
-        raise ScenarioError(src, "seeds", f"expected a count >= 1 or a non-empty array of "
-                            f"distinct integers >= 0, got {_type_name(seeds_raw)} "
-                            f"{seeds_raw!r}")
+    plants, seeds = plants_and_seeds(src, raw)
 
     fixed: list[tuple[str, Any]] = []
     grid: list[tuple[str, tuple[Any, ...]]] = []
@@ -234,8 +238,8 @@ def load_sweep(path: str | Path) -> Sweep:
         t = raw.get(table, {})
         if not isinstance(t, dict):
             raise ScenarioError(src, table, f"expected a table ([{table}]), got "
-                                f"{_type_name(t)}")
-        for key, value in _flatten_table(t):
+                                f"{type_name(t)}")
+        for key, value in flatten_table(t):
             where = f"{table}.{key}"
             if key in RESERVED_KEYS:
                 raise ScenarioError(src, where, f"{key!r} is set by the sweep's "
@@ -247,7 +251,7 @@ def load_sweep(path: str | Path) -> Sweep:
                 continue
             if not isinstance(value, list) or not value:
                 raise ScenarioError(src, where, f"expected a non-empty array of values, "
-                                    f"got {_type_name(value)} {value!r}")
+                                    f"got {type_name(value)} {value!r}")
             if any(isinstance(v, dict) for v in value):
                 raise ScenarioError(src, where, "grid values must be values, not tables")
             if not _finite_values(value):
