@@ -12,15 +12,9 @@ import time
 import numpy as np
 import pytest
 
-from formation_mj.control.planner import (
-    Arc,
-    Path,
-    PlanningError,
-    Segment,
-    Trajectory,
-    plan_leader_trajectory,
-    plan_path,
-)
+from formation_mj.control.path import Arc, Path, PlanningError, Segment
+from formation_mj.control.planner import plan_path
+from formation_mj.control.trajectory import Trajectory, plan_leader_trajectory
 
 NO_OBSTACLES = (np.zeros((0, 2)), np.zeros(0))
 

@@ -45,7 +45,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from formation_mj.control.planner import Trajectory
+from formation_mj.control.trajectory import Trajectory
 from formation_mj.scenario.params import SwitchingConfig
 from formation_mj.world.geometry import FleetGeometry
 
@@ -139,7 +139,7 @@ class ControlSetup:
     geometry : wheel radius r, half track b, footprint (bumper) radius,
         wheel speed limits and the obstacles, read from the compiled model.
     plan : the leader's time-parameterised planned trajectory
-        (:class:`~formation_mj.control.planner.Trajectory`:
+        (:class:`~formation_mj.control.trajectory.Trajectory`:
         ``sample(t)`` → position [m], heading [rad], velocity [m/s];
         ``s_at(t)`` → arc length [m]; ``path`` the geometric path).
     p, q : (followers,) the formation shape of eq. (2): arc length behind the

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from formation_mj.control.planner import PlanningError, Trajectory, plan_leader_trajectory
+from formation_mj.control.path import PlanningError
+from formation_mj.control.trajectory import Trajectory, plan_leader_trajectory
 from formation_mj.scenario import Scenario, ScenarioError
 from formation_mj.scenario.params import NO_FILTER
 from formation_mj.scenario.registry import SAFETY, declarations, load, missing_perception
