@@ -313,6 +313,18 @@ def _obstacle_pairs(x, y, fp, ox, oy, orad, gap_max, brute, gx0, gy0, cell, nx, 
     return cnt
 
 
+@njit(cache=True, inline="always")
+def _condition(k, h, dist, hd_n, order, g1, g2, T, hval, hdot, rhs):
+    """Row k's barrier h [m²], ḣ [m²/s] and right-hand side [m/s]: ḣ >= −γ₁h (order 1)
+    or the discrete second-order condition (module docstring), divided by 2|Δp|."""
+    hval[k] = h
+    hdot[k] = 2.0 * dist * hd_n
+    if order == 1:
+        rhs[k] = -g1 * h / (2.0 * dist)
+    else:
+        rhs[k] = hd_n * (1.0 - (g1 + g2) * T) - g1 * g2 * T * h / (2.0 * dist)
+
+
 @njit(cache=True)
 def barrier_rows(pose, wheels, r, b, fp, ell, ds, g1, g2, T, order, rpairs, nr, opairs, no,
                  ocx, ocy, orad, ri, rj, coef, rhs, hval, hdot):
@@ -343,12 +355,7 @@ def barrier_rows(pose, wheels, r, b, fp, ell, ds, g1, g2, T, order, rpairs, nr, 
         coef[k, 3] = -(nx * bxr + ny * byr)
         hd_n = (coef[k, 0] * wheels[i, 0] + coef[k, 1] * wheels[i, 1]
                 + coef[k, 2] * wheels[j, 0] + coef[k, 3] * wheels[j, 1])
-        hval[k] = h
-        hdot[k] = 2.0 * dist * hd_n
-        if order == 1:
-            rhs[k] = -g1 * h / (2.0 * dist)
-        else:
-            rhs[k] = hd_n * (1.0 - (g1 + g2) * T) - g1 * g2 * T * h / (2.0 * dist)
+        _condition(k, h, dist, hd_n, order, g1, g2, T, hval, hdot, rhs)
         k += 1
     for t in range(no):
         i, o = opairs[t, 0], opairs[t, 1]
@@ -366,12 +373,7 @@ def barrier_rows(pose, wheels, r, b, fp, ell, ds, g1, g2, T, order, rpairs, nr, 
         coef[k, 2] = 0.0
         coef[k, 3] = 0.0
         hd_n = coef[k, 0] * wheels[i, 0] + coef[k, 1] * wheels[i, 1]
-        hval[k] = h
-        hdot[k] = 2.0 * dist * hd_n
-        if order == 1:
-            rhs[k] = -g1 * h / (2.0 * dist)
-        else:
-            rhs[k] = hd_n * (1.0 - (g1 + g2) * T) - g1 * g2 * T * h / (2.0 * dist)
+        _condition(k, h, dist, hd_n, order, g1, g2, T, hval, hdot, rhs)
         k += 1
     return k
 

@@ -60,7 +60,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from formation_mj.sensing.sensors import odometry_step, pose_rows
+from formation_mj.sensing.sensors import noisy_fix, odometry_step, pose_rows
 from formation_mj.world.geometry import wrap1
 
 
@@ -280,17 +280,12 @@ def fused_observe(k: int, truth: np.ndarray, angles: np.ndarray, rates: np.ndarr
     (enc_prev, rate_prev, r, u, var, pend_z, pend_stamp, fix_stamp, x, P, Q0, bx, bP, bu,
      bvar, bz, bmask, br, bstep, dropped, mask, rvar, std) = a
     h, resolution, bias, gyro_std, enc_var, period, latency, noisy = s
-    n = x.shape[0]
     if k % period == 0:  # a fix of the truth, held until it arrives
         slot = k % pend_z.shape[0]
-        for i in range(n):
-            for c in range(3):
-                if noisy:
-                    pend_z[slot, i, c] = truth[i, c] + fix_noise[i, c] * std[c]
-                else:
-                    pend_z[slot, i, c] = truth[i, c]
-            if noisy:
-                pend_z[slot, i, 2] = wrap1(pend_z[slot, i, 2])
+        if noisy:
+            noisy_fix(truth, fix_noise, std, pend_z[slot])
+        else:
+            pend_z[slot] = truth
         pend_stamp[slot] = k
     if k > 0:
         odometry_step(angles, rates, gyro_noise, resolution, bias, gyro_std, enc_prev,

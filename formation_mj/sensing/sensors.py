@@ -42,9 +42,10 @@ class Encoders:
         self.resolution = 2.0 * np.pi / ticks_per_rev if ticks_per_rev else 0.0
 
     def read(self, angles: np.ndarray) -> np.ndarray:
-        if not self.ticks_per_rev:
-            return np.array(angles, dtype=float)
-        return np.floor(np.asarray(angles) / self.resolution) * self.resolution
+        a = np.ascontiguousarray(angles, dtype=float)
+        out = np.empty_like(a)
+        _quantised_into(a.reshape(-1), self.resolution, out.reshape(-1))
+        return out
 
     @property
     def increment_variance(self) -> float:
@@ -67,10 +68,41 @@ class Gyro:
         self.bias = float(bias)
 
     def read(self, rate: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        out = np.asarray(rate, dtype=float) + self.bias
-        if self.noise_std > 0.0:
-            out = out + self.noise_std * rng.standard_normal(out.shape)
+        r = np.ascontiguousarray(rate, dtype=float)
+        noise = (rng.standard_normal(r.shape) if self.noise_std > 0.0 else np.zeros(r.shape))
+        out = np.empty_like(r)
+        _gyro_into(r.reshape(-1), noise.reshape(-1), self.bias, self.noise_std, out.reshape(-1))
         return out
+
+
+@njit(cache=True, inline="always")
+def encoder_reading(angle: float, resolution: float) -> float:
+    """An encoder's reading [rad]: ``floor(angle / Δ) · Δ`` (Δ = ``resolution``; 0: exact)."""
+    if resolution > 0.0:
+        return np.floor(angle / resolution) * resolution
+    return angle
+
+
+@njit(cache=True, inline="always")
+def gyro_reading(rate: float, noise: float, bias: float, std: float) -> float:
+    """The gyro's reading [rad/s]: ``rate + bias + std · noise`` (noise standard normal)."""
+    g = rate + bias
+    if std > 0.0:
+        g = g + std * noise
+    return g
+
+
+@njit(cache=True)
+def _quantised_into(a: np.ndarray, resolution: float, out: np.ndarray) -> None:
+    for i in range(a.size):
+        out[i] = encoder_reading(a[i], resolution)
+
+
+@njit(cache=True)
+def _gyro_into(rate: np.ndarray, noise: np.ndarray, bias: float, std: float,
+               out: np.ndarray) -> None:
+    for i in range(rate.size):
+        out[i] = gyro_reading(rate[i], noise[i], bias, std)
 
 
 def odometry_inputs(enc_prev: np.ndarray, enc_now: np.ndarray, gyro_prev: np.ndarray,
@@ -98,11 +130,19 @@ def odometry_into(enc_prev: np.ndarray, enc_now: np.ndarray, gyro_prev: np.ndarr
                   gyro_std: float, u: np.ndarray, var: np.ndarray) -> None:
     """:func:`odometry_inputs` into preallocated ``u``, ``var`` (n, 2)."""
     for i in range(u.shape[0]):
-        u[i, 0] = 0.5 * r[i] * ((enc_now[i, 0] - enc_prev[i, 0])
-                                + (enc_now[i, 1] - enc_prev[i, 1]))
-        u[i, 1] = 0.5 * h * (gyro_prev[i] + gyro_now[i])
-        var[i, 0] = 0.25 * r[i] * r[i] * 2.0 * enc_increment_var
-        var[i, 1] = 0.5 * (h * gyro_std) ** 2
+        _odometry_row(i, enc_now[i, 0], enc_now[i, 1], gyro_now[i], enc_prev, gyro_prev, r, h,
+                      enc_increment_var, gyro_std, u, var)
+
+
+@njit(cache=True, inline="always")
+def _odometry_row(i: int, e0: float, e1: float, g: float, enc_prev: np.ndarray,
+                  rate_prev: np.ndarray, r: np.ndarray, h: float, enc_increment_var: float,
+                  gyro_std: float, u: np.ndarray, var: np.ndarray) -> None:
+    """Robot i's u = (Δs, Δφ) and variances from its previous and current readings."""
+    u[i, 0] = 0.5 * r[i] * ((e0 - enc_prev[i, 0]) + (e1 - enc_prev[i, 1]))
+    u[i, 1] = 0.5 * h * (rate_prev[i] + g)
+    var[i, 0] = 0.25 * r[i] * r[i] * 2.0 * enc_increment_var
+    var[i, 1] = 0.5 * (h * gyro_std) ** 2
 
 
 @njit(cache=True)
@@ -115,24 +155,22 @@ def odometry_step(angles: np.ndarray, rates: np.ndarray, noise: np.ndarray, reso
     normal draws), :func:`odometry_inputs` into ``u``, ``var``; ``enc_prev`` (n, 2)
     and ``rate_prev`` (n,) become this step's readings."""
     for i in range(u.shape[0]):
-        e0, e1 = angles[i, 0], angles[i, 1]
-        if resolution > 0.0:
-            e0 = np.floor(e0 / resolution) * resolution
-            e1 = np.floor(e1 / resolution) * resolution
-        g = rates[i] + bias
-        if gyro_std > 0.0:
-            g = g + gyro_std * noise[i]
-        u[i, 0] = 0.5 * r[i] * ((e0 - enc_prev[i, 0]) + (e1 - enc_prev[i, 1]))
-        u[i, 1] = 0.5 * h * (rate_prev[i] + g)
-        var[i, 0] = 0.25 * r[i] * r[i] * 2.0 * enc_increment_var
-        var[i, 1] = 0.5 * (h * gyro_std) ** 2
+        e0 = encoder_reading(angles[i, 0], resolution)
+        e1 = encoder_reading(angles[i, 1], resolution)
+        g = gyro_reading(rates[i], noise[i], bias, gyro_std)
+        _odometry_row(i, e0, e1, g, enc_prev, rate_prev, r, h, enc_increment_var, gyro_std, u,
+                      var)
         enc_prev[i, 0], enc_prev[i, 1], rate_prev[i] = e0, e1, g
 
 
 @njit(cache=True)
-def _wrap_headings(z: np.ndarray) -> None:
-    for i in range(z.shape[0]):
-        z[i, 2] = wrap1(z[i, 2])
+def noisy_fix(truth: np.ndarray, noise: np.ndarray, std: np.ndarray, out: np.ndarray) -> None:
+    """A pose fix (n, 3) into ``out``: truth + noise · std per component (noise
+    standard normal), the heading wrapped to (−π, π]."""
+    for i in range(truth.shape[0]):
+        for c in range(3):
+            out[i, c] = truth[i, c] + noise[i, c] * std[c]
+        out[i, 2] = wrap1(out[i, 2])
 
 
 @njit(cache=True)
@@ -205,8 +243,8 @@ class PoseFixes:
         if k % self.period_steps:
             return
         if self._noisy:
-            z = truth + rng.standard_normal(truth.shape) * self._std
-            _wrap_headings(z)
+            z = np.empty((self.n, 3))
+            noisy_fix(truth, rng.standard_normal(truth.shape), self._std, z)
         else:
             z = np.array(truth, dtype=float)
         self._queue.append(Fix(k, z, self._mask, self._r))
