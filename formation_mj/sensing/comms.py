@@ -86,9 +86,9 @@ class Radio:
             self.velocity[got] = vel[got]
             self.stamp[got] = stamp
 
-    def age_s(self, k: int, period: float) -> np.ndarray:
-        """Age (n,) [s] at step k of the state held of each robot."""
-        return (k - self.stamp) * period
+    def age_s(self, k: int, period: float, out: np.ndarray | None = None) -> np.ndarray:
+        """Age (n,) [s] at step k of the state held of each robot (into ``out`` if given)."""
+        return np.multiply(k - self.stamp, period, out=out)
 
 
 def wheel_velocity(pose: np.ndarray, wheels: np.ndarray, wheel_radius: np.ndarray

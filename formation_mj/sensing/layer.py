@@ -238,7 +238,7 @@ class Sensing:
             radio.deliver(k)
             obs.neighbours, obs.neighbour_velocity = radio.pose, radio.velocity
             obs.neighbour_stamp = radio.stamp
-            np.multiply(k - radio.stamp, self._h, out=signals[self._rows[1]])
+            radio.age_s(k, self._h, out=signals[self._rows[1]])
             shared = radio.pose
         scanner = self._scanner
         if scanner is None:
