@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import statistics
 import sys
 import time
@@ -47,13 +46,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from formation_mj.scenario import ScenarioError, library
+from formation_mj.scenario import library
 from formation_mj.scenario.params import NO_FILTER
 from formation_mj.tools.leaderboard_spec import BoardRun, Leaderboard, load_leaderboard
 from formation_mj.tools.outputs import atomic_write
 from formation_mj.tools.sweep import (
-    dask_client,
-    default_workers,
+    add_batch_options,
+    batch_exit,
+    batch_output,
     flatten_metrics,
     open_batch_dir,
     results_table,
@@ -326,34 +326,12 @@ def run_leaderboard(board: Leaderboard, out_dir: str | Path, workers: int | None
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     """``formation-mj leaderboard``: see the module docstring."""
-    from formation_mj.tools.outputs import check_output_dir
-
     board = load_leaderboard(library.resolve(args.board, library.sweeps_dir()))
-    if args.workers is not None and args.workers < 1:
-        raise ScenarioError("--workers", "", f"must be >= 1, got {args.workers}")
-    out = Path(args.out) if args.out else Path("runs") / f"leaderboard-{Path(args.board).stem}"
-    check_output_dir(out, args.overwrite, inputs=board.inputs, kind="leaderboard")
-    if args.scheduler is not None:
-        with dask_client(scheduler=args.scheduler):
-            pass
+    out = batch_output(args, "leaderboard", args.board, board.inputs)
     res = run_leaderboard(board, out, workers=args.workers, scheduler=args.scheduler,
                           progress=sys.stderr.isatty(), overwrite=args.overwrite)
-    c = res.counts
-    where = (f"scheduler {args.scheduler}" if args.scheduler
-             else f"{args.workers or default_workers()} local worker(s)")
-    print(f"leaderboard {board.source}: {len(res.runs)} runs ({len(res.skipped)} already "
-          f"done, {len(res.executed)} run now on {where}, {res.wall_s:.1f} s): ok {c['ok']}, "
-          f"failed {c['failed']}, invalid {c['invalid']}, remaining {res.remaining}; "
-          f"wrote {out}/")
-    if res.interrupted is None:
-        print(markdown(board, res.rows).split("\n\n")[2])
-    if res.interrupted is not None:
-        print(f"formation-mj: leaderboard interrupted by "
-              f"{signal.Signals(res.interrupted).name}; {out}/results.parquet has the "
-              f"{sum(c.values())} finished runs; run the same command again to resume",
-              file=sys.stderr)
-        return 128 + res.interrupted
-    return 0 if c["ok"] == len(res.runs) else 1
+    return batch_exit("leaderboard", board.source, res, out, args,
+                      table=lambda: markdown(board, res.rows).split("\n\n")[2])
 
 
 def add_parser(sub: Any) -> None:
@@ -365,14 +343,5 @@ def add_parser(sub: Any) -> None:
         "Re-running the same command resumes.")
     p.add_argument("board", metavar="BENCH.toml", help="leaderboard file (or a shipped "
                    "one by name, e.g. leaderboard)")
-    p.add_argument("--out", help="output folder (default runs/leaderboard-<file stem>)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int,
-                   help=f"local worker processes, 1 thread each (default: the cores, "
-                   f"{default_workers()})")
-    g.add_argument("--scheduler", metavar="ADDRESS",
-                   help="address of an existing Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start afresh: delete --out first, even if it is not a leaderboard "
-                   "folder")
+    add_batch_options(p, "leaderboard", "file")
     p.set_defaults(func=cmd_leaderboard)

@@ -593,35 +593,67 @@ def write_results(out: Path, table: Any) -> None:
 # CLI.
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    """``formation-mj sweep``: see the module docstring."""
-    sweep = load_sweep(library.resolve(args.sweep, library.sweeps_dir()))
-    if args.workers is not None and args.workers < 1:
-        raise ScenarioError("--workers", "", f"must be >= 1, got {args.workers}")
-    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.sweep).stem}"
+def batch_output(args: argparse.Namespace, kind: str, source: str,
+                 inputs: Sequence[Path]) -> Path:
+    """The CLI's checks before a sweep or a leaderboard runs (``kind``): ``--workers``,
+    the output folder (default ``runs/<kind>-<file stem>``) and, with ``--scheduler``,
+    the scheduler reached before anything is written (a wrong address is a usage
+    error)."""
     from formation_mj.tools.outputs import check_output_dir
 
-    check_output_dir(out, args.overwrite, inputs=sweep.inputs, kind="sweep")
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError("--workers", "", f"must be >= 1, got {args.workers}")
+    out = Path(args.out) if args.out else Path("runs") / f"{kind}-{Path(source).stem}"
+    check_output_dir(out, args.overwrite, inputs=inputs, kind=kind)
     if args.scheduler is not None:
-        # Connect before anything is written: a wrong address is a usage error.
         with dask_client(scheduler=args.scheduler):
             pass
-    tty = sys.stderr.isatty()
-    res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
-                    progress=tty, overwrite=args.overwrite)
+    return out
+
+
+def batch_exit(kind: str, source: str, res: Any, out: Path, args: argparse.Namespace,
+               table: Callable[[], str] | None = None) -> int:
+    """Print what a sweep or leaderboard did (and ``table()`` when it completed);
+    the exit status: 0 all ok, 1 some run failed or was invalid, 128 + signal."""
     c = res.counts
     where = (f"scheduler {args.scheduler}" if args.scheduler
              else f"{args.workers or default_workers()} local worker(s)")
-    print(f"sweep {sweep.source}: {len(res.runs)} runs ({len(res.skipped)} already done, "
+    print(f"{kind} {source}: {len(res.runs)} runs ({len(res.skipped)} already done, "
           f"{len(res.executed)} run now on {where}, {res.wall_s:.1f} s): ok {c['ok']}, "
           f"failed {c['failed']}, invalid {c['invalid']}, remaining {res.remaining}; "
           f"wrote {out}/")
     if res.interrupted is not None:
-        print(f"formation-mj: sweep interrupted by {signal.Signals(res.interrupted).name}; "
+        print(f"formation-mj: {kind} interrupted by {signal.Signals(res.interrupted).name}; "
               f"{out}/results.parquet has the {sum(c.values())} finished runs; run the same "
               f"command again to resume", file=sys.stderr)
         return 128 + res.interrupted
+    if table is not None:
+        print(table())
     return 0 if c["ok"] == len(res.runs) else 1
+
+
+def add_batch_options(p: argparse.ArgumentParser, kind: str, source: str) -> None:
+    """``--out``, ``--workers`` | ``--scheduler``, ``--overwrite`` of ``sweep`` and
+    ``leaderboard``."""
+    p.add_argument("--out", help=f"output folder (default runs/{kind}-<{source} stem>)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int,
+                   help=f"local worker processes, 1 thread each (default: the cores, "
+                   f"{default_workers()})")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--overwrite", action="store_true",
+                   help=f"start afresh: delete --out first, even if it is not a {kind} "
+                   f"folder")
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``formation-mj sweep``: see the module docstring."""
+    sweep = load_sweep(library.resolve(args.sweep, library.sweeps_dir()))
+    out = batch_output(args, "sweep", args.sweep, sweep.inputs)
+    res = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
+                    progress=sys.stderr.isatty(), overwrite=args.overwrite)
+    return batch_exit("sweep", sweep.source, res, out, args)
 
 
 def add_parser(sub: Any) -> None:
@@ -631,13 +663,5 @@ def add_parser(sub: Any) -> None:
                        "dask.distributed; write results.parquet, pareto.png, summary.md. "
                        "Re-running the same command resumes.")
     p.add_argument("sweep", help="sweep TOML file")
-    p.add_argument("--out", help="output folder (default runs/sweep-<sweep file stem>)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int,
-                   help=f"local worker processes, 1 thread each (default: the cores, "
-                   f"{default_workers()})")
-    g.add_argument("--scheduler", metavar="ADDRESS",
-                   help="address of an existing Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start afresh: delete --out first, even if it is not a sweep folder")
+    add_batch_options(p, "sweep", "sweep file")
     p.set_defaults(func=cmd_sweep)
