@@ -50,18 +50,28 @@ def path_append(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, count: np.ndarra
     last sample only updates its heading (turning in place).
     """
     i = count[0] - 1
-    step = np.hypot(x - xy[i, 0], y - xy[i, 1])
+    _store(s, xy, phi, count, x, y, heading, np.hypot(x - xy[i, 0], y - xy[i, 1]), min_step)
+
+
+@njit(cache=True, inline="always")
+def _store(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, count: np.ndarray, x: float,
+           y: float, heading: float, advance: float, min_step: float) -> bool:
+    """Store (x, y, φ) as the next sample, ``advance`` [m] further along, if that is at
+    least ``min_step``; else only turn the last sample's heading (unwrapped). Returns
+    whether a sample was stored."""
+    i = count[0] - 1
     turned = phi[i] + wrap1(heading - phi[i])
-    if step < min_step:
+    if advance < min_step:
         phi[i] = turned
-        return
+        return False
     if count[0] >= s.size:
         raise RuntimeError("LeaderPath capacity exceeded")
     j = i + 1
-    s[j] = s[i] + step
+    s[j] = s[i] + advance
     xy[j, 0], xy[j, 1] = x, y
     phi[j] = turned
     count[0] = j + 1
+    return True
 
 
 @njit(cache=True)
@@ -147,20 +157,8 @@ def path_append_progress(s: np.ndarray, xy: np.ndarray, phi: np.ndarray, count: 
     mid = progress[5] + 0.5 * wrap1(heading - progress[5])
     progress[1] += (x - progress[3]) * np.cos(mid) + (y - progress[4]) * np.sin(mid)
     progress[3], progress[4], progress[5] = x, y, heading
-    i = count[0] - 1
-    turned = phi[i] + wrap1(heading - phi[i])
-    advance = progress[1] - progress[2]
-    if advance < min_step:
-        phi[i] = turned
-        return
-    if count[0] >= s.size:
-        raise RuntimeError("LeaderPath capacity exceeded")
-    j = i + 1
-    s[j] = s[i] + advance
-    xy[j, 0], xy[j, 1] = x, y
-    phi[j] = turned
-    count[0] = j + 1
-    progress[2] = progress[1]
+    if _store(s, xy, phi, count, x, y, heading, progress[1] - progress[2], min_step):
+        progress[2] = progress[1]
 
 
 @njit(cache=True)
